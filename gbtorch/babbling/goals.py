@@ -1,0 +1,39 @@
+"""Goal sets and paths (thesis 6.3, 6.7): grids, boxes, and linear interpolation between end-points."""
+from __future__ import annotations
+
+import itertools
+
+import torch
+
+
+def grid_goals(*axes, dtype=torch.float32) -> torch.Tensor:
+    """Cartesian product of per-axis values -> (K, n); e.g. grid_goals(xs, ys) for the 5x5 ch. 6 grid."""
+    pts = list(itertools.product(*[list(map(float, a)) for a in axes]))
+    return torch.tensor(pts, dtype=dtype)
+
+
+def box_goals(centre, size, points, dtype=torch.float32) -> torch.Tensor:
+    """A regular grid in an axis-aligned box: `points` per axis (int or list), edge lengths `size`."""
+    centre = [float(c) for c in centre]
+    n = len(centre)
+    size = [float(size)] * n if not isinstance(size, (list, tuple)) else [float(s) for s in size]
+    points = [int(points)] * n if not isinstance(points, (list, tuple)) else [int(p) for p in points]
+    if len(size) != n or len(points) != n:
+        raise ValueError(f"box goals: centre has {n} values, size {len(size)}, points {len(points)}")
+    axes = []
+    for c, s, p in zip(centre, size, points):
+        if p < 1:
+            raise ValueError("box goals: points per axis must be >= 1")
+        axes.append([c] if p == 1 else [c - s / 2 + s * i / (p - 1) for i in range(p)])
+    return grid_goals(*axes, dtype=dtype)
+
+
+def planar_grid_goals(dtype=torch.float32) -> torch.Tensor:
+    """[SPEC choice] the ch. 6 goals: x in {0.10 .. 0.70} m, y in {-0.30 .. 0.30} m, 5x5 = 25 goals."""
+    return grid_goals([0.10, 0.25, 0.40, 0.55, 0.70], [-0.30, -0.15, 0.0, 0.15, 0.30], dtype=dtype)
+
+
+def lerp(a: torch.Tensor, b: torch.Tensor, frac: torch.Tensor) -> torch.Tensor:
+    """(6.3) / (6.7): (1 - l/L) a + (l/L) b with frac = l/L of shape (B,); exactly b at l = L."""
+    f = frac.unsqueeze(-1)
+    return (1 - f) * a + f * b

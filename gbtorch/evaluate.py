@@ -1,0 +1,47 @@
+"""The thesis's measures: D^X (5.14), D^home (6.12), S(Q, d) (6.13), evaluated without perturbation."""
+from __future__ import annotations
+
+import math
+
+import torch
+
+
+@torch.no_grad()
+def reach(plant, learner, goals: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Actions g(x*) and executed outcomes f(execute(g(x*))) for all goals (K, n) and trials: (B, K, m), (B, K, n)."""
+    B = learner.trials
+    q_cmd = learner(goals.unsqueeze(0).expand(B, *goals.shape))
+    q = plant.execute(q_cmd)
+    return q, plant(q)
+
+
+@torch.no_grad()
+def goal_errors(plant, learner, goals: torch.Tensor) -> torch.Tensor:
+    """||f(g(x*_k)) - x*_k|| per trial and goal, (B, K)."""
+    _, x = reach(plant, learner, goals)
+    return (x - goals).norm(dim=-1)
+
+
+@torch.no_grad()
+def measures(plant, learner, goals: torch.Tensor) -> dict[str, torch.Tensor]:
+    """D^X (5.14) and D^home (6.12) per trial, each (B,)."""
+    q, x = reach(plant, learner, goals)
+    dx = (x - goals).norm(dim=-1)
+    dx = torch.where(torch.isfinite(dx), dx, torch.full_like(dx, math.inf))
+    return {"dx": dx.mean(-1), "home": (q - plant.home).norm(dim=-1).mean(-1)}
+
+
+def bootstrap_speed(movements, dx: torch.Tensor, quantile: float, fraction: float = 0.1):
+    """S(Q, fraction * D^X_0) (6.13): the first evaluated movement count r where at least a fraction Q of
+    trials has D^X_r <= fraction * D^X_0 (each trial's own D^X_0 = dx[0]); None if never.
+    dx: (R, B) over evaluations at `movements` (length R, the first being 0)."""
+    dx = torch.as_tensor(dx)
+    hit = (dx <= fraction * dx[0:1]).to(torch.float64).mean(1)
+    idx = (hit >= quantile - 1e-12).nonzero()
+    return None if idx.numel() == 0 else int(movements[int(idx[0])])
+
+
+def quantiles(v: torch.Tensor, qs=(0.1, 0.25, 0.5, 0.75, 0.9)) -> list[float]:
+    """Quantiles of a (B,) tensor as floats (linear interpolation, as numpy's default)."""
+    v = v.detach().to(torch.float64).cpu()
+    return [float(torch.quantile(v, q)) for q in qs]
