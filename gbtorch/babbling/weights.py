@@ -28,10 +28,16 @@ def efficiency_weight(dx: torch.Tensor, dq: torch.Tensor) -> torch.Tensor:
 
 
 def goal_babbling_weight(dx_star: torch.Tensor, dx: torch.Tensor, dq: torch.Tensor, goal_directed=None) -> torch.Tensor:
-    """(6.6) w = w_dir w_eff; where `goal_directed` is False (homeward movement) w = w_eff."""
-    w_eff = efficiency_weight(dx, dq)
-    w_dir = direction_weight(dx_star, dx)
-    if goal_directed is not None:
-        w_dir = torch.where(goal_directed, w_dir, torch.ones_like(w_dir))
-    w = w_dir * w_eff
-    return torch.where(torch.isfinite(w), w, torch.zeros_like(w))
+    """(6.6) w = w_dir w_eff; where `goal_directed` is False (homeward movement) w = w_eff.
+
+    Computed in one pass as w = 1/2 (||dx|| + <dx*, dx>/||dx*||) / ||dq|| (the product of 6.4 and 6.5
+    written out), which is the loop's hot path; equal to direction_weight * efficiency_weight.
+    """
+    ns = dx_star.norm(dim=-1)
+    nx = dx.norm(dim=-1)
+    nq = dq.norm(dim=-1)
+    along = (dx_star * dx).sum(-1) / ns
+    use_dir = ns > 0 if goal_directed is None else (ns > 0) & goal_directed
+    num = nx + torch.where(use_dir, along.clamp(-nx, nx), nx)
+    w = 0.5 * num / nq
+    return torch.where((nq > 0) & torch.isfinite(w), w, torch.zeros_like(w))

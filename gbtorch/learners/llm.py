@@ -4,8 +4,20 @@ g(x) = sum_k b_k(x) (W_k (x - p_k)/d + o_k) / sum_k b_k(x),  b_k(x) = exp(-||(x 
 Starts with one unit at p_1 = f(q_home), W_1 = 0, o_1 = q_home. A training input at distance >= d
 from every prototype becomes a new prototype with o = g(x) and W = d J(x), which leaves g(x) and its
 Jacobian J(x) unchanged (the 1/d input scaling is why W carries the factor d).
-Storage: W is kept transposed, Wt (B, K, n, m), so z @ Wt is a plain batched matmul. Capacity K grows
-by doubling when a trial needs a new unit; `max_units` is a hard cap that raises when hit.
+
+Two online rules (`rule`): "local" (default) moves every local model toward the sample by its own
+error, o_k += eta w a_k (q - g_k(x)), W_k += eta w a_k (q - g_k(x)) z_k^T — the classic LLM rule of
+[Ritter 1991] that Sec. 6.2.3 builds on, i.e. gradient descent on 1/2 w sum_k a_k ||q - g_k(x)||^2.
+"gradient" is the literal gradient of w ||q - g(x)||^2 on the blended output (factor 2 included).
+Measured on planar 5 DOF (benchmarks/bootstrap.py): only "local" gives the thesis's numbers at both
+eta = 0.1 (median D^X ~0.04 m after 100 movements) and eta = 0.5 (S50 ~34); "gradient" overshoots
+at high rates (S50 ~65 at eta = 0.5).
+
+Storage: W (B, m, K, n), o (B, m, K), prototypes (B, K, n); a = normalised responsibilities. Unused
+slots hold a prototype at FAR (1e8 away), so their responsibility is exactly 0 without a mask. Every
+sum over units runs over the innermost, contiguous axes as an elementwise product and a reduction, so
+trial b's numbers are the same bits whatever B is (batched matmuls pick B-dependent kernels). Capacity
+K grows by doubling when a trial needs a new unit; `max_units` is a hard cap that raises when hit.
 """
 from __future__ import annotations
 
@@ -14,13 +26,20 @@ from torch import nn
 
 from .base import Learner
 
+FAR = 1e8  # position of unused prototype slots: exp(-(FAR/d)^2) == 0, and 0 * W = 0 exactly
+
 
 class LocallyLinearMap(Learner):
     """LLM inverse model: goals (B, ..., n) -> actions (B, ..., m)."""
 
     def __init__(self, trials: int, in_dim: int, out_dim: int, home, x_home, radius: float = 0.1,
-                 capacity: int = 64, max_units: int = 100_000, dtype=torch.float32):
+                 capacity: int = 64, max_units: int = 100_000, rule: str = "local", dtype=torch.float32):
         super().__init__(trials, in_dim, out_dim)
+        if rule not in ("local", "gradient"):
+            raise ValueError(f"LLM rule must be 'local' or 'gradient', got {rule!r}")
+        if radius <= 0:
+            raise ValueError(f"LLM radius must be > 0, got {radius}")
+        self.rule = rule
         self.radius = float(radius)
         self.max_units = int(max_units)
         home = torch.as_tensor(home, dtype=dtype).reshape(-1)
@@ -31,12 +50,12 @@ class LocallyLinearMap(Learner):
         self.register_buffer("home", home.clone())
         self.register_buffer("x_home", x_home.clone())
         self.register_buffer("count", torch.ones(B, dtype=torch.long))
-        self.register_buffer("prototypes", torch.zeros(B, K, in_dim, dtype=dtype))
-        self.W = nn.Parameter(torch.zeros(B, K, in_dim, out_dim, dtype=dtype))   # transposed W_k, scaled input
-        self.o = nn.Parameter(torch.zeros(B, K, out_dim, dtype=dtype))
+        self.register_buffer("prototypes", torch.full((B, K, in_dim), FAR, dtype=dtype))
+        self.W = nn.Parameter(torch.zeros(B, out_dim, K, in_dim, dtype=dtype))
+        self.o = nn.Parameter(torch.zeros(B, out_dim, K, dtype=dtype))
         with torch.no_grad():
             self.prototypes[:, 0] = x_home
-            self.o[:, 0] = home
+            self.o[:, :, 0] = home
 
     @property
     def capacity(self) -> int:
@@ -44,24 +63,24 @@ class LocallyLinearMap(Learner):
 
     def config(self) -> dict:
         return {**super().config(), "home": self.home.tolist(), "x_home": self.x_home.tolist(),
-                "radius": self.radius, "capacity": self.capacity, "max_units": self.max_units}
+                "radius": self.radius, "capacity": self.capacity, "max_units": self.max_units, "rule": self.rule}
 
     # -- evaluation -----------------------------------------------------------------------------
     def _activations(self, x: torch.Tensor):
         """x (B, N, n) -> scaled offsets z (B, N, K, n) and normalised responsibilities a (B, N, K)."""
         z = (x.unsqueeze(2) - self.prototypes.unsqueeze(1)) / self.radius
-        logits = -(z * z).sum(-1)
-        K = self.capacity
-        if int(self.count.min()) < K:  # mask unused slots
-            unused = torch.arange(K, device=x.device) >= self.count[:, None]
-            logits = logits.masked_fill(unused[:, None, :], float("-inf"))
-        return z, torch.softmax(logits, dim=-1)
+        return z, torch.softmax(-(z * z).sum(-1), dim=-1)
 
     def _predict(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        """sum_k a_k (z_k Wt_k + o_k) as two batched matmuls; z (B, N, K, n), a (B, N, K) -> (B, N, m)."""
+        """sum_k a_k (W_k z_k + o_k); z (B, N, K, n), a (B, N, K) -> (B, N, m)."""
         B, N, K, n = z.shape
-        az = (a.unsqueeze(-1) * z).reshape(B, N, K * n)
-        return torch.bmm(az, self.W.reshape(B, K * n, -1)) + torch.bmm(a, self.o)
+        az = (a.unsqueeze(-1) * z).reshape(B, N, 1, K * n)
+        lin = (az * self.W.reshape(B, 1, self.out_dim, K * n)).sum(-1)
+        return lin + (a.unsqueeze(2) * self.o.unsqueeze(1)).sum(-1)
+
+    def _local(self, z: torch.Tensor) -> torch.Tensor:
+        """Local model outputs g_k = W_k z_k + o_k for z (B, K, n) -> (B, m, K)."""
+        return (self.W * z.unsqueeze(1)).sum(-1) + self.o
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         shape = x.shape
@@ -74,11 +93,13 @@ class LocallyLinearMap(Learner):
         J = sum_k a_k W_k / d - (2/d) sum_k a_k h_k (z_k - zbar)^T with h_k = W_k z_k + o_k."""
         z, a = self._activations(x.unsqueeze(1))
         z, a = z[:, 0], a[:, 0]                                            # (B, K, n), (B, K)
-        h = (z.unsqueeze(-2) @ self.W).squeeze(-2) + self.o               # (B, K, m)
-        zbar = (a.unsqueeze(-1) * z).sum(1, keepdim=True)
-        jt = (a[..., None, None] * self.W).sum(1) / self.radius           # (B, n, m)
-        jt = jt - (2 / self.radius) * ((a.unsqueeze(-1) * (z - zbar)).transpose(1, 2) @ h)
-        return jt.transpose(1, 2)
+        h = self._local(z)                                                 # (B, m, K)
+        zk = z.transpose(1, 2).contiguous()                                # (B, n, K)
+        zbar = (a.unsqueeze(1) * zk).sum(-1, keepdim=True)                 # (B, n, 1)
+        u = a.unsqueeze(1) * (zk - zbar)                                   # (B, n, K)
+        wk = self.W.transpose(2, 3).contiguous()                           # (B, m, n, K)
+        jac = (a[:, None, None, :] * wk).sum(-1) / self.radius
+        return jac - (2 / self.radius) * (h.unsqueeze(2) * u.unsqueeze(1)).sum(-1)
 
     # -- learning -------------------------------------------------------------------------------
     def _grow_capacity(self, need: int) -> None:
@@ -86,47 +107,59 @@ class LocallyLinearMap(Learner):
             raise RuntimeError(f"LLM: a trial needs {need} units, above max_units={self.max_units}; "
                                "raise max_units or the radius")
         K = self.capacity
-        new = min(max(need, 2 * K), self.max_units)
-        pad = new - K
+        pad = min(max(need, 2 * K), self.max_units) - K
+        B, m, n = self.trials, self.out_dim, self.in_dim
         with torch.no_grad():
-            self.prototypes = torch.cat((self.prototypes, self.prototypes.new_zeros(self.trials, pad, self.in_dim)), 1)
-            self.W = nn.Parameter(torch.cat((self.W, self.W.new_zeros(self.trials, pad, self.in_dim, self.out_dim)), 1))
-            self.o = nn.Parameter(torch.cat((self.o, self.o.new_zeros(self.trials, pad, self.out_dim)), 1))
+            self.prototypes = torch.cat((self.prototypes, self.prototypes.new_full((B, pad, n), FAR)), 1)
+            self.W = nn.Parameter(torch.cat((self.W, self.W.new_zeros(B, m, pad, n)), 2))
+            self.o = nn.Parameter(torch.cat((self.o, self.o.new_zeros(B, m, pad)), 2))
 
     def needs_unit(self, x: torch.Tensor) -> torch.Tensor:
         """(B,) True where x (B, n) is at distance >= d from every prototype of that trial."""
-        d2 = ((x.unsqueeze(1) - self.prototypes) ** 2).sum(-1)
-        K = self.capacity
-        unused = torch.arange(K, device=x.device) >= self.count[:, None]
-        return d2.masked_fill(unused, float("inf")).min(1).values >= self.radius ** 2
+        return self._needs_unit(self._activations(x.unsqueeze(1))[0])
+
+    @staticmethod
+    def _needs_unit(z: torch.Tensor) -> torch.Tensor:
+        return (z * z).sum(-1).amin((1, 2)) >= 1.0                         # ||(x - p_k)/d|| >= 1 for all k
 
     @torch.no_grad()
     def grow(self, x: torch.Tensor) -> None:
         """Insert a unit at x for every trial whose x is d or farther from all its prototypes."""
-        new = self.needs_unit(x)
+        z, a = self._activations(x.unsqueeze(1))
+        new = self._needs_unit(z)
         if not bool(new.any()):
+            self._seen = (x, z, a)      # update() on the same x reuses these activations
             return
+        self._seen = None
         idx = new.nonzero().squeeze(1)
-        g = self.forward(x.unsqueeze(1))[:, 0]
+        g = self._predict(z, a)[:, 0]
         jac = self.jacobian(x)
         slot = self.count[idx]
         if int(slot.max()) + 1 > self.capacity:
             self._grow_capacity(int(slot.max()) + 1)
         self.prototypes[idx, slot] = x[idx]
-        self.o[idx, slot] = g[idx]
-        self.W[idx, slot] = self.radius * jac[idx].transpose(1, 2)
+        self.o[idx, :, slot] = g[idx]
+        self.W[idx, :, slot] = self.radius * jac[idx]
         self.count[idx] += 1
 
     @torch.no_grad()
     def update(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
-        """One gradient step on w ||q - g(x)||^2 (thesis 6.2.3), analytic: dE/do_k = -2 w a_k e,
-        dE/dW_k = -2 w a_k e z_k^T with e = q - g(x)."""
-        z, a = self._activations(x.unsqueeze(1))
-        e = q - self._predict(z, a)[:, 0]                                   # (B, m)
-        s = 2 * lr * w if not torch.is_tensor(lr) else 2 * lr.reshape(-1) * w
-        sa = s.unsqueeze(-1) * a[:, 0]                                      # (B, K)
-        self.o.add_(sa.unsqueeze(-1) * e.unsqueeze(1))
-        self.W.add_((sa.unsqueeze(-1) * z[:, 0]).unsqueeze(-1) * e[:, None, None, :])
+        """One online step on the sample (x, q) with weight w (B,), see the module doc for the two rules.
+        local:    dE/do_k = -w a_k e_k,   dE/dW_k = -w a_k e_k z_k^T,  e_k = q - g_k(x)
+        gradient: dE/do_k = -2 w a_k e,   dE/dW_k = -2 w a_k e z_k^T,  e = q - g(x)"""
+        seen = getattr(self, "_seen", None)
+        z, a = seen[1:] if seen is not None and seen[0] is x else self._activations(x.unsqueeze(1))
+        self._seen = None
+        rate = lr.reshape(-1, 1) if torch.is_tensor(lr) else lr
+        if self.rule == "local":
+            e = q.unsqueeze(-1) - self._local(z[:, 0])                      # (B, m, K)
+            sa = (rate * w.unsqueeze(-1)) * a[:, 0]                          # (B, K)
+        else:
+            e = (q - self._predict(z, a)[:, 0]).unsqueeze(-1)                # (B, m, 1)
+            sa = (2 * rate * w.unsqueeze(-1)) * a[:, 0]
+        step = sa.unsqueeze(1) * e                                           # (B, m, K)
+        self.o.add_(step)
+        self.W.add_(step.unsqueeze(-1) * z[:, 0].unsqueeze(1))
 
     def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
         K = state_dict["prototypes"].shape[1]

@@ -1,0 +1,64 @@
+"""Shared helpers for the benchmarks: build a planar-arm experiment and run it with evaluation."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import torch
+
+from gbtorch.babbling.goals import planar_grid_goals
+from gbtorch.babbling.online import OnlineGoalBabbling, OnlineParams
+from gbtorch.babbling.perturbation import planar_sigma
+from gbtorch.evaluate import bootstrap_speed, measures
+from gbtorch.learners.llm import LocallyLinearMap
+from gbtorch.plants import PlanarArm, UrdfPlant
+
+URDF = Path(__file__).resolve().parents[1] / "urdf"
+
+
+def planar_plant(m: int, kind: str = "planar", dtype=torch.float32):
+    """The closed-form arm or the committed URDF through the fused FK."""
+    if kind == "planar":
+        return PlanarArm(m, dtype=dtype)
+    plant = UrdfPlant(URDF / f"planar_{m}.urdf", "tip", coords="xy", dtype=dtype)
+    plant.home.copy_(PlanarArm(m, dtype=dtype).home)
+    return plant
+
+
+def planar_loop(m: int, trials: int, lr: float = 0.1, seed: int = 0, kind: str = "planar", rule: str = "local",
+                dtype=torch.float32) -> OnlineGoalBabbling:
+    """Ch. 6 setup: sigma by (6.14), sigma_delta = 0.1 sigma, d = 0.1, L = 25, p_home = 0.1, 5x5 goals."""
+    plant = planar_plant(m, kind, dtype)
+    s = planar_sigma(m)
+    llm = LocallyLinearMap(trials, 2, m, plant.home, plant.home_outcome(), radius=0.1, rule=rule, dtype=dtype)
+    return OnlineGoalBabbling(plant, llm, planar_grid_goals(dtype), OnlineParams(sigma=s, sigma_delta=0.1 * s, lr=lr),
+                              seed=seed)
+
+
+def run_curve(loop: OnlineGoalBabbling, movements: int, fine_until: int = 1000, coarse: int = 10):
+    """Evaluate D^X after every movement up to `fine_until`, then every `coarse`; returns (marks, (R, B) curve)."""
+    marks, curve = [0], [measures(loop.plant, loop.learner, loop.goals)["dx"]]
+    while loop.movements < movements:
+        loop.run_movements(1 if loop.movements < fine_until else coarse)
+        marks.append(loop.movements)
+        curve.append(measures(loop.plant, loop.learner, loop.goals)["dx"])
+    return marks, torch.stack(curve)
+
+
+def at(marks, curve, r):
+    """Median D^X at movement r (the last evaluation at or before r)."""
+    i = max(j for j, mk in enumerate(marks) if mk <= r)
+    return float(curve[i].median())
+
+
+def speeds(marks, curve):
+    return bootstrap_speed(marks, curve, 0.5), bootstrap_speed(marks, curve, 0.9)
+
+
+class Timer:
+    def __enter__(self):
+        self.t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        self.seconds = time.perf_counter() - self.t0

@@ -1,0 +1,106 @@
+"""Locally linear map: insertion keeps g and its Jacobian, analytic update = autograd, capacity growth."""
+import copy
+
+import pytest
+import torch
+
+from gbtorch.learners.base import weighted_sgd_step
+from gbtorch.learners.llm import LocallyLinearMap
+
+D = torch.float64
+
+
+def _trained(B=4, n=2, m=5, steps=60, capacity=2):
+    g = torch.Generator().manual_seed(0)
+    llm = LocallyLinearMap(B, n, m, home=torch.randn(m, dtype=D, generator=g), x_home=torch.zeros(n, dtype=D),
+                           radius=0.1, capacity=capacity, dtype=D)
+    for _ in range(steps):
+        x = torch.randn(B, n, dtype=D, generator=g) * 0.3
+        llm.grow(x)
+        llm.update(x, torch.randn(B, m, dtype=D, generator=g), torch.rand(B, dtype=D, generator=g), 0.1)
+    return llm, g
+
+
+def test_starts_at_home():
+    llm = LocallyLinearMap(3, 2, 4, home=[0.1, 0.2, 0.3, 0.4], x_home=[0.5, 0.0], dtype=D)
+    out = llm(torch.randn(3, 7, 2, dtype=D))
+    assert out.shape == (3, 7, 4) and torch.allclose(out, torch.tensor([0.1, 0.2, 0.3, 0.4], dtype=D).expand(3, 7, 4))
+
+
+def test_jacobian_matches_autograd():
+    llm, g = _trained()
+    x = torch.randn(4, 2, dtype=D, generator=g) * 0.3
+    auto = torch.autograd.functional.jacobian(lambda v: llm(v).sum(0), x).permute(1, 0, 2)
+    assert torch.allclose(llm.jacobian(x), auto, atol=1e-10)
+
+
+def test_insertion_keeps_value_and_jacobian():
+    llm, g = _trained()
+    x = 2.0 + torch.randn(4, 2, dtype=D, generator=g) * 0.3  # far out: every trial needs a unit
+    assert llm.needs_unit(x).all()
+    g0, j0, c0 = llm(x[:, None])[:, 0], llm.jacobian(x), llm.count.clone()
+    llm.grow(x)
+    assert (llm.count == c0 + 1).all()
+    assert torch.allclose(llm(x[:, None])[:, 0], g0, atol=1e-12)
+    assert torch.allclose(llm.jacobian(x), j0, atol=1e-10)
+    # the new unit sits at x with o = g(x) and W = d J (transposed storage)
+    b = torch.arange(4)
+    assert torch.equal(llm.prototypes[b, c0], x)
+    assert torch.allclose(llm.W[b, :, c0], 0.1 * j0) and torch.allclose(llm.o[b, :, c0], g0)
+
+
+def test_no_insertion_within_radius():
+    llm = LocallyLinearMap(2, 2, 3, home=[0.0] * 3, x_home=[0.0, 0.0], radius=0.1, dtype=D)
+    llm.grow(torch.tensor([[0.05, 0.0], [0.1, 0.0]], dtype=D))
+    assert llm.count.tolist() == [1, 2]  # distance exactly d inserts (">= d", Sec. 6.2.3)
+
+
+def test_gradient_rule_equals_autograd_step():
+    llm, g = _trained()
+    llm.rule = "gradient"
+    ref = copy.deepcopy(llm)
+    x = torch.randn(4, 2, dtype=D, generator=g) * 0.3
+    q, w = torch.randn(4, 5, dtype=D, generator=g), torch.rand(4, dtype=D, generator=g)
+    llm.update(x, q, w, 0.3)
+    weighted_sgd_step(ref, x, q, w, 0.3)
+    assert torch.allclose(llm.W, ref.W, atol=1e-14) and torch.allclose(llm.o, ref.o, atol=1e-14)
+
+
+def test_capacity_grows_and_cap_raises():
+    llm, _ = _trained(capacity=2)
+    assert llm.capacity >= int(llm.count.max()) > 2
+    small = LocallyLinearMap(1, 1, 1, home=[0.0], x_home=[0.0], radius=0.1, capacity=1, max_units=2, dtype=D)
+    small.grow(torch.tensor([[0.5]], dtype=D))
+    with pytest.raises(RuntimeError, match="max_units"):
+        small.grow(torch.tensor([[1.0]], dtype=D))
+
+
+def test_trials_are_independent():
+    llm, g = _trained(B=3)
+    x = torch.randn(3, 6, 2, dtype=D, generator=g)
+    before = llm(x)
+    with torch.no_grad():
+        llm.W[0] += 1.0
+        llm.o[0] += 1.0
+    after = llm(x)
+    assert torch.equal(before[1:], after[1:]) and not torch.allclose(before[0], after[0])
+
+
+def test_local_rule_is_gradient_of_responsibility_weighted_local_error():
+    """local rule = one SGD step on 1/2 w sum_k a_k ||q - g_k(x)||^2 with a_k held fixed."""
+    llm, g = _trained()
+    ref = copy.deepcopy(llm)
+    x = torch.randn(4, 2, dtype=D, generator=g) * 0.3
+    q, w = torch.randn(4, 5, dtype=D, generator=g), torch.rand(4, dtype=D, generator=g)
+    llm.update(x, q, w, 0.3)
+    z, a = ref._activations(x[:, None])
+    z, a = z[:, 0].detach(), a[:, 0].detach()
+    local = torch.einsum("bkn,bmkn->bmk", z, ref.W) + ref.o
+    loss = 0.5 * (w[:, None] * a * ((q[:, :, None] - local) ** 2).sum(1)).sum()
+    gw, go = torch.autograd.grad(loss, [ref.W, ref.o])
+    assert torch.allclose(llm.W, ref.W - 0.3 * gw, atol=1e-14) and torch.allclose(llm.o, ref.o - 0.3 * go, atol=1e-14)
+
+
+def test_bad_rule_is_rejected():
+    with pytest.raises(ValueError, match="rule"):
+        LocallyLinearMap(1, 1, 1, home=[0.0], x_home=[0.0], rule="hebb")

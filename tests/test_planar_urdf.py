@@ -1,0 +1,88 @@
+"""URDF plant vs closed-form planar FK, fused FK vs pytorch-kinematics, limits and bad input."""
+import math
+from pathlib import Path
+
+import pytest
+import torch
+
+from gbtorch.plants import PlanarArm, UrdfError, UrdfPlant, planar_home, planar_urdf
+
+URDF = Path(__file__).resolve().parents[1] / "urdf"
+
+
+@pytest.mark.parametrize("m", [2, 3, 5, 10, 20, 50])
+def test_committed_urdf_matches_closed_form(m):
+    plant = UrdfPlant(URDF / f"planar_{m}.urdf", "tip", coords="xy", dtype=torch.float64)
+    ref = PlanarArm(m, dtype=torch.float64)
+    q = torch.randn(64, m, dtype=torch.float64, generator=torch.Generator().manual_seed(m)) * 2
+    assert torch.allclose(plant(q), ref(q), atol=1e-12, rtol=0)
+    assert plant.action_dim == m and plant.outcome_dim == 2
+
+
+def test_committed_files_are_the_generator_output():
+    for m in (2, 3, 5, 10, 20, 50):
+        assert (URDF / f"planar_{m}.urdf").read_text() == planar_urdf(m)
+
+
+@pytest.mark.parametrize("m", [3, 20])
+def test_fused_matches_pytorch_kinematics(m):
+    fused = UrdfPlant(URDF / f"planar_{m}.urdf", "tip", coords="xyz", dtype=torch.float64)
+    pk = UrdfPlant(URDF / f"planar_{m}.urdf", "tip", coords="xyz", dtype=torch.float64, backend="pk")
+    q = (torch.rand(100, m, dtype=torch.float64, generator=torch.Generator().manual_seed(1)) - 0.5) * 2 * math.pi
+    assert (fused(q) - pk(q)).abs().max() < 1e-6
+
+
+def _arm_3d_urdf():
+    """A spatial 4-joint arm with mixed axes, a prismatic joint, fixed joints and rpy origins."""
+    return """<robot name="arm3d">
+  <link name="base"/><link name="l1"/><link name="l2"/><link name="l2b"/><link name="l3"/><link name="l4"/><link name="ee"/>
+  <joint name="a" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.1" rpy="0 0 0.3"/>
+    <axis xyz="0 0 1"/><limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
+  <joint name="b" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0.05 0 0.2" rpy="0.2 0.1 0"/>
+    <axis xyz="0 1 0"/><limit lower="-1.5" upper="1.5" effort="1" velocity="1"/></joint>
+  <joint name="fix" type="fixed"><parent link="l2"/><child link="l2b"/><origin xyz="0 0.03 0.1" rpy="0.4 0 0.2"/></joint>
+  <joint name="c" type="prismatic"><parent link="l2b"/><child link="l3"/><origin xyz="0 0 0.1"/>
+    <axis xyz="1 0 0"/><limit lower="0" upper="0.2" effort="1" velocity="1"/></joint>
+  <joint name="d" type="continuous"><parent link="l3"/><child link="l4"/><origin xyz="0.1 0 0" rpy="0 0.5 0"/>
+    <axis xyz="0.6 0 0.8"/></joint>
+  <joint name="tool" type="fixed"><parent link="l4"/><child link="ee"/><origin xyz="0.05 0.02 0.07"/></joint>
+</robot>"""
+
+
+def test_spatial_chain_fused_vs_pk_and_limits(tmp_path):
+    f = tmp_path / "arm3d.urdf"
+    f.write_text(_arm_3d_urdf())
+    fused = UrdfPlant(f, "ee", dtype=torch.float64)
+    pk = UrdfPlant(f, "ee", dtype=torch.float64, backend="pk")
+    assert fused.joints == ["a", "b", "c", "d"]
+    q = torch.randn(50, 4, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+    assert (fused(q) - pk(q)).abs().max() < 1e-6
+    assert fused.lower.tolist()[:3] == [-2.0, -1.5, 0.0] and math.isinf(fused.lower[3])
+    qx = fused.execute(torch.tensor([[5.0, -5.0, 1.0, 9.0]], dtype=torch.float64))
+    assert qx.tolist() == [[2.0, -1.5, 0.2, 9.0]]
+
+
+def test_bad_inputs(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not found"):
+        UrdfPlant(tmp_path / "nope.urdf", "tip")
+    f = tmp_path / "p.urdf"
+    f.write_text(planar_urdf(3))
+    with pytest.raises(UrdfError, match="unknown end-effector link 'hand'"):
+        UrdfPlant(f, "hand")
+    with pytest.raises(UrdfError, match="coords"):
+        UrdfPlant(f, "tip", coords="xw")
+    with pytest.raises(UrdfError, match="unknown joint 'j9'"):
+        UrdfPlant(f, "tip", joints=["j1", "j9"])
+    (tmp_path / "empty.urdf").write_text("  \n")
+    with pytest.raises(UrdfError, match="empty"):
+        UrdfPlant(tmp_path / "empty.urdf", "tip")
+    (tmp_path / "bad.urdf").write_text("<robot><link name='a'>")
+    with pytest.raises(UrdfError, match="malformed"):
+        UrdfPlant(tmp_path / "bad.urdf", "a")
+
+
+def test_planar_home_is_thesis_posture():
+    h = planar_home(5)
+    assert h[0] == pytest.approx(-math.pi / 3) and h[1:] == pytest.approx([math.pi / 6] * 4)
+    x = PlanarArm(20, dtype=torch.float64).home_outcome()
+    assert abs(float(x[1])) < 1e-12  # effector at zero height (Sec. 6.3.1)
