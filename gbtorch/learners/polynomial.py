@@ -1,0 +1,130 @@
+"""Polynomial regression inverse model g(x) = Wᵀ Φ_P(x) (thesis eq. 5.12), B weight matrices stacked.
+
+Feature order Φ_P: the constant 1, then degree 1, 2, ..., P; inside a degree the monomials follow
+`itertools.combinations_with_replacement` over the input indices, so for n = 2, P = 2 the features
+are (1, x1, x2, x1², x1·x2, x2²) as in Sec. 5.4. There are C(n+P, P) of them.
+The loss is linear in W, so the online step and the weighted least-squares fit are closed form.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+
+import torch
+from torch import nn
+
+from .base import Learner
+
+
+def monomials(in_dim: int, degree: int) -> list[tuple[int, ...]]:
+    """Input-index tuples of all monomials up to `degree`, in the documented order (() is the 1)."""
+    out: list[tuple[int, ...]] = []
+    for d in range(degree + 1):
+        out.extend(itertools.combinations_with_replacement(range(in_dim), d))
+    return out
+
+
+def feature_count(in_dim: int, degree: int) -> int:
+    """p = C(n + P, P), the number of monomials of n inputs up to degree P."""
+    return math.comb(in_dim + degree, degree)
+
+
+def polynomial_features(x: torch.Tensor, degree: int) -> torch.Tensor:
+    """Φ_P(x): (..., n) -> (..., p), built degree by degree as products of the previous degree."""
+    n = x.shape[-1]
+    feats = [torch.ones_like(x[..., :1])]
+    prev, prev_idx = feats[0], [()]
+    for _ in range(degree):
+        cols, idx = [], []
+        for j, mono in enumerate(prev_idx):
+            start = mono[-1] if mono else 0  # keep indices non-decreasing: combinations_with_replacement order
+            for i in range(start, n):
+                cols.append(prev[..., j] * x[..., i])
+                idx.append(mono + (i,))
+        prev, prev_idx = torch.stack(cols, -1), idx
+        feats.append(prev)
+    return torch.cat(feats, -1)
+
+
+def trial_generator(seed: int, trial: int, salt: int) -> torch.Generator:
+    """A torch.Generator for one trial: its numbers depend on (seed, trial, salt) only, never on B."""
+    return torch.Generator().manual_seed((int(seed) * 1_000_003 + int(trial) * 7919 + salt) % (2**63 - 1))
+
+
+class Polynomial(Learner):
+    """g(x) = Wᵀ Φ_P(x) with W (B, p, m); starts as g ≡ home (constant row = home, others zero)."""
+
+    def __init__(self, trials: int, in_dim: int, out_dim: int, degree: int = 3, home=None, dtype=torch.float32):
+        super().__init__(trials, in_dim, out_dim)
+        self.degree = int(degree)
+        self._home = None if home is None else torch.as_tensor(home).tolist()
+        p = feature_count(in_dim, degree)
+        weight = torch.zeros(trials, p, out_dim, dtype=dtype)
+        if home is not None:
+            weight[:, 0, :] = torch.as_tensor(home, dtype=dtype).expand(trials, out_dim)
+        self.weight = nn.Parameter(weight)
+
+    @property
+    def home(self) -> torch.Tensor:
+        """The constant term W[:, 0]; equals q_home right after construction."""
+        return self.weight[:, 0].detach()
+
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        return polynomial_features(x, self.degree)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, ..., n) -> (B, ..., m)."""
+        phi = self.features(x)
+        B = phi.shape[0]
+        out = torch.bmm(phi.reshape(B, -1, phi.shape[-1]), self.weight)
+        return out.reshape(*phi.shape[:-1], self.out_dim)
+
+    def _flat(self, x, q, w):
+        B = x.shape[0]
+        phi = self.features(x).reshape(B, -1, self.weight.shape[1])
+        return phi, q.reshape(B, -1, self.out_dim), w.reshape(B, -1)
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
+        """Gradient step on Σ w ||q − Wᵀφ||², gradient −2 Σ w φ eᵀ; any number of samples per trial."""
+        phi, q, w = self._flat(x, q, w)
+        e = q - torch.bmm(phi, self.weight)
+        grad = -2.0 * torch.bmm((phi * w[..., None]).transpose(1, 2), e)
+        if torch.is_tensor(lr) and lr.dim() > 0:
+            lr = lr.reshape(-1, 1, 1)
+        self.weight.sub_(lr * grad)
+
+    @torch.no_grad()
+    def normal_equations(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor):
+        """(Φᵀ diag(w) Φ, Φᵀ diag(w) Q) per trial, so large data sets can be accumulated in chunks."""
+        phi, q, w = self._flat(x, q, w)
+        pw = (phi * w[..., None]).transpose(1, 2)
+        return torch.bmm(pw, phi), torch.bmm(pw, q)
+
+    @torch.no_grad()
+    def solve_normal_equations(self, A: torch.Tensor, c: torch.Tensor, ridge: float = 1e-6) -> None:
+        """W = (A + ridge·1)⁻¹ c, solved in float64."""
+        eye = torch.eye(A.shape[-1], dtype=torch.float64)
+        sol = torch.linalg.solve(A.double() + ridge * eye, c.double())
+        self.weight.copy_(sol.to(self.weight.dtype))
+
+    def fit_weighted_least_squares(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, ridge: float = 1e-6) -> None:
+        """Exact minimiser of Σ w ||q − g(x)||² + ridge ||W||² per trial (the batch regression step)."""
+        self.solve_normal_equations(*self.normal_equations(x, q, w), ridge=ridge)
+
+    @torch.no_grad()
+    def randomize_near_home(self, x: torch.Tensor, radius: float = 0.1, seed: int = 0) -> None:
+        """Random non-constant coefficients, scaled per trial so max |g(x) − home| over inputs x equals radius.
+
+        x: (K, n) inputs (e.g. the goal set). Stands in for the thesis's "few random adaptions" that keep
+        g within 0.1 rad of q_home (Sec. 5.4). Trial b's draw depends on (seed, b) only.
+        """
+        p, m = self.weight.shape[1:]
+        rand = torch.stack([torch.randn(p - 1, m, generator=trial_generator(seed, b, 11), dtype=torch.float64)
+                            for b in range(self.trials)]).to(self.weight.dtype)
+        dev = torch.einsum("kp,bpm->bkm", self.features(x.to(self.weight.dtype))[:, 1:], rand)
+        scale = radius / dev.abs().amax(dim=(1, 2)).clamp_min(1e-12)
+        self.weight[:, 1:] = rand * scale[:, None, None]
+
+    def config(self) -> dict:
+        return {**super().config(), "degree": self.degree, "home": self._home}
