@@ -25,11 +25,13 @@ SCHEMA = {
     "name": str,
     "description": str,
     "plant": {"type": str, "dof": int, "length": NUM, "urdf": str, "ee": str, "coords": str, "joints": LIST,
-              "home": LIST, "lower": LIST, "upper": LIST, "backend": str},
-    "goals": {"x": LIST, "y": LIST, "z": LIST, "points": LIST, "file": str, "box": dict},
-    "learner": {"type": str, "radius": NUM, "capacity": int, "max_units": int},
+              "home": LIST, "lower": LIST, "upper": LIST, "backend": str, "robot": str, "actions": str,
+              "sensor_noise": NUM, "lag": NUM, "tool_length": NUM},
+    "goals": {"x": LIST, "y": LIST, "z": LIST, "points": LIST, "file": str, "box": dict, "check": str},
+    "learner": {"type": str, "radius": NUM, "capacity": int, "max_units": int, "rule": str, "degree": int,
+                "hidden": LIST, "activation": str, "seed": int, "coords": str},
     "babbling": {"L": int, "p_home": NUM, "sigma": NUM, "sigma_delta": NUM, "sigma_b": NUM, "sigma_delta_b": NUM,
-                 "lr": NUM},
+                 "lr": NUM, "delta_psi": NUM, "delta_q": NUM},
     "run": {"trials": int, "movements": int, "eval_every": int, "seed": int, "device": str, "dtype": str},
 }
 DEFAULT_RUN = {"trials": 10, "movements": 1000, "eval_every": 10, "seed": 0, "device": "cpu", "dtype": "float32"}
@@ -108,22 +110,40 @@ def build_plant(pcfg: dict, dtype=torch.float32):
     from .plants.planar import PlanarArm
     from .plants.urdf import UrdfPlant
 
-    kind = pcfg.get("type", "urdf" if "urdf" in pcfg else "planar")
+    kind = pcfg.get("type", "urdf" if ("urdf" in pcfg or "robot" in pcfg) else "planar")
     lim = {k: pcfg[k] for k in ("lower", "upper", "home") if k in pcfg}
     if kind == "planar":
         if "dof" not in pcfg:
             raise ConfigError("plant.dof is required for a planar plant")
         return PlanarArm(pcfg["dof"], length=pcfg.get("length", 1.0), coords=pcfg.get("coords", "xy"), dtype=dtype, **lim)
     if kind == "urdf":
-        if "urdf" not in pcfg or "ee" not in pcfg:
-            raise ConfigError("a urdf plant needs plant.urdf (file) and plant.ee (end-effector link)")
-        return UrdfPlant(pcfg["urdf"], pcfg["ee"], coords=pcfg.get("coords", "xyz"), joints=pcfg.get("joints"),
-                         backend=pcfg.get("backend", "fused"), dtype=dtype, **lim)
-    raise ConfigError(f"unknown plant.type {kind!r}; use planar or urdf")
+        if ("urdf" not in pcfg and "robot" not in pcfg) or "ee" not in pcfg:
+            raise ConfigError("a urdf plant needs plant.urdf (file) or plant.robot (shipped robot's short name, "
+                              "see gbtorch.plants.robots) and plant.ee (end-effector link)")
+        if "urdf" in pcfg and "robot" in pcfg:
+            raise ConfigError("give plant.urdf or plant.robot, not both")
+        actions = pcfg.get("actions", "joint")
+        if actions not in ("joint", "normalized"):
+            raise ConfigError(f"plant.actions must be 'joint' (URDF units) or 'normalized' ([-1, 1] by the joint "
+                              f"limits, thesis Sec. 5.4.3), got {actions!r}")
+        return UrdfPlant(pcfg.get("urdf", pcfg.get("robot")), pcfg["ee"], coords=pcfg.get("coords", "xyz"),
+                         joints=pcfg.get("joints"), backend=pcfg.get("backend", "fused"),
+                         normalize=actions == "normalized", dtype=dtype, **lim)
+    if kind == "bha":  # thesis Sec. 7.4.1 torus model; home: Table 7.2, all nine lengths 0.225 m
+        from .plants.bha import BionicHandlingAssistant
+
+        unknown = {"lower", "upper", "dof", "urdf", "ee", "joints", "robot", "actions", "backend", "length"} & set(pcfg)
+        if unknown:
+            raise ConfigError(f"plant.{sorted(unknown)[0]} does not apply to a bha plant (its ranges are the Table 7.1 hulls)")
+        kw = {k: pcfg[k] for k in ("home", "sensor_noise", "lag", "tool_length") if k in pcfg}
+        return BionicHandlingAssistant(dtype=dtype, **kw)
+    raise ConfigError(f"unknown plant.type {kind!r}; use planar, urdf or bha")
 
 
-def build_goals(gcfg: dict, n: int, coords: str = "xyz", dtype=torch.float32) -> torch.Tensor:
-    """[goals] -> (K, n): per-axis value lists (x, y, z as observed), explicit points, a file, or a box."""
+def build_goals(gcfg: dict, n: int, coords: str = "xyz", dtype=torch.float32, plant=None) -> torch.Tensor:
+    """[goals] -> (K, n): per-axis value lists (x, y, z as observed), explicit points, a file, or a box.
+    With `plant` (and goals.check not "off") the set is validated against it: an error if the home outcome
+    is far outside, a warning for goals a sampled workspace estimate cannot reach (babbling/workspace.py)."""
     if "points" in gcfg:
         goals = torch.tensor(gcfg["points"], dtype=dtype)
     elif "file" in gcfg:
@@ -144,6 +164,16 @@ def build_goals(gcfg: dict, n: int, coords: str = "xyz", dtype=torch.float32) ->
         raise ConfigError(f"goals have dimension {tuple(goals.shape)[1:]} but the plant observes {n} coordinates")
     if not torch.isfinite(goals).all():
         raise ConfigError("goals contain NaN or inf")
+    check = gcfg.get("check", "on")
+    if check not in ("on", "off"):
+        raise ConfigError(f"goals.check must be 'on' or 'off', got {check!r}")
+    if plant is not None and check == "on":
+        from .babbling.workspace import GoalSetError, check_goals
+
+        try:
+            check_goals(plant, goals)
+        except GoalSetError as e:
+            raise ConfigError(str(e)) from None
     return goals
 
 
@@ -191,19 +221,62 @@ def build_params(bcfg: dict) -> OnlineParams:
     p = OnlineParams(**{k: (float(v) if k != "L" else int(v)) for k, v in bcfg.items()})
     if p.L < 1 or not 0 <= p.p_home <= 1 or p.lr <= 0 or p.sigma < 0 or p.sigma_delta < 0:
         raise ConfigError(f"babbling parameters out of range: {p}")
+    if (p.delta_psi is None) != (p.delta_q is None) or (p.homogeneous and not (p.delta_psi > 0 and p.delta_q > 0)):
+        raise ConfigError("babbling.delta_psi and babbling.delta_q (Algorithm 3 step lengths) go together and must be > 0")
     return p
 
 
+LEARNERS = ("llm", "poly", "mlp")
+
+
 def build_learner(lcfg: dict, trials: int, plant, dtype=torch.float32):
-    """[learner] -> an inverse model starting at g = q_home."""
+    """[learner] -> an inverse model starting at g = q_home: llm (Sec. 6.2.3), poly (Sec. 5.4), mlp."""
     from .learners.llm import LocallyLinearMap
+    from .learners.mlp import MLP
+    from .learners.polynomial import Polynomial
 
     kind = lcfg.get("type", "llm")
+    n, m = plant.outcome_dim, plant.action_dim
+    coords = lcfg.get("coords", "cartesian")
+    if coords not in ("cartesian", "psi"):
+        raise ConfigError(f"learner.coords must be 'cartesian' or 'psi' (Sec. 7.2), got {coords!r}")
+    if coords == "psi":  # the model lives in internal coordinates; the wrapper takes cartesian goals
+        from .babbling.internal import InternalCoordinates, psi
+
+        if n != 3:
+            raise ConfigError("learner.coords = 'psi' needs a plant with 3 observed coordinates")
+        inner = build_learner({k: v for k, v in lcfg.items() if k != "coords"}, trials, _InternalView(plant, psi),
+                              dtype)
+        return InternalCoordinates(inner, "psi")
+
+    def pick(*keys):
+        bad = sorted(set(lcfg) - set(keys) - {"type"})
+        if bad:
+            raise ConfigError(f"learner.{bad[0]} does not apply to learner type {kind!r}")
+        return {k: lcfg[k] for k in keys if k in lcfg}
+
     if kind == "llm":
-        kw = {k: lcfg[k] for k in ("radius", "capacity", "max_units") if k in lcfg}
-        return LocallyLinearMap(trials, plant.outcome_dim, plant.action_dim, plant.home, plant.home_outcome(),
-                                dtype=dtype, **kw)
-    raise ConfigError(f"unknown learner.type {kind!r}; use llm")
+        return LocallyLinearMap(trials, n, m, plant.home, plant.home_outcome(), dtype=dtype,
+                                **pick("radius", "capacity", "max_units", "rule"))
+    if kind == "poly":
+        return Polynomial(trials, n, m, home=plant.home, dtype=dtype, **pick("degree"))
+    if kind == "mlp":
+        kw = pick("hidden", "activation", "seed")
+        if "hidden" in kw:
+            kw["hidden"] = tuple(int(h) for h in kw["hidden"])
+        return MLP(trials, n, m, home=plant.home, dtype=dtype, **kw)
+    raise ConfigError(f"unknown learner.type {kind!r}; use one of {', '.join(LEARNERS)}")
+
+
+class _InternalView:
+    """What build_learner needs of a plant (dims, home, x_home), with outcomes seen in internal coordinates."""
+
+    def __init__(self, plant, transform):
+        self.outcome_dim, self.action_dim, self.home = plant.outcome_dim, plant.action_dim, plant.home
+        self._x_home = transform(plant.home_outcome())
+
+    def home_outcome(self):
+        return self._x_home
 
 
 def run_settings(cfg: dict) -> dict:

@@ -26,6 +26,12 @@ def _mix(*parts: int) -> int:
     return h & ((1 << 63) - 1)
 
 
+def trial_generator(seed: int, trial: int, salt: int | str = 0) -> torch.Generator:
+    """A torch.Generator for one trial whose numbers depend on (seed, trial, salt) only, never on B."""
+    salt = zlib.crc32(salt.encode()) if isinstance(salt, str) else int(salt)
+    return torch.Generator().manual_seed(_mix(int(seed), int(trial), salt))
+
+
 class TrialRNG:
     """Random numbers for B trials with ids `trial_ids` (default 0..B-1)."""
 

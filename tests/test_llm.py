@@ -87,7 +87,7 @@ def test_trials_are_independent():
 
 
 def test_local_rule_is_gradient_of_responsibility_weighted_local_error():
-    """local rule = one SGD step on 1/2 w sum_k a_k ||q - g_k(x)||^2 with a_k held fixed."""
+    """local rule = one SGD step on w sum_k a_k ||q - g_k(x)||^2 with a_k held fixed."""
     llm, g = _trained()
     ref = copy.deepcopy(llm)
     x = torch.randn(4, 2, dtype=D, generator=g) * 0.3
@@ -96,7 +96,7 @@ def test_local_rule_is_gradient_of_responsibility_weighted_local_error():
     z, a = ref._activations(x[:, None])
     z, a = z[:, 0].detach(), a[:, 0].detach()
     local = torch.einsum("bkn,bmkn->bmk", z, ref.W) + ref.o
-    loss = 0.5 * (w[:, None] * a * ((q[:, :, None] - local) ** 2).sum(1)).sum()
+    loss = (w[:, None] * a * ((q[:, :, None] - local) ** 2).sum(1)).sum()
     gw, go = torch.autograd.grad(loss, [ref.W, ref.o])
     assert torch.allclose(llm.W, ref.W - 0.3 * gw, atol=1e-14) and torch.allclose(llm.o, ref.o - 0.3 * go, atol=1e-14)
 

@@ -5,13 +5,15 @@ Starts with one unit at p_1 = f(q_home), W_1 = 0, o_1 = q_home. A training input
 from every prototype becomes a new prototype with o = g(x) and W = d J(x), which leaves g(x) and its
 Jacobian J(x) unchanged (the 1/d input scaling is why W carries the factor d).
 
-Two online rules (`rule`): "local" (default) moves every local model toward the sample by its own
-error, o_k += eta w a_k (q - g_k(x)), W_k += eta w a_k (q - g_k(x)) z_k^T — the classic LLM rule of
-[Ritter 1991] that Sec. 6.2.3 builds on, i.e. gradient descent on 1/2 w sum_k a_k ||q - g_k(x)||^2.
-"gradient" is the literal gradient of w ||q - g(x)||^2 on the blended output (factor 2 included).
-Measured on planar 5 DOF (benchmarks/bootstrap.py): only "local" gives the thesis's numbers at both
-eta = 0.1 (median D^X ~0.04 m after 100 movements) and eta = 0.5 (S50 ~34); "gradient" overshoots
-at high rates (S50 ~65 at eta = 0.5).
+Two online rules (`rule`), both one gradient step of a weighted action error with rate eta:
+"local" (default) fits every local model to the sample with its responsibility as weight,
+E = w sum_k a_k ||q - g_k(x)||^2, so o_k += 2 eta w a_k (q - g_k(x)) and W_k += 2 eta w a_k (q - g_k(x)) z_k^T
+— the classic locally linear learning of [Ritter 1991] that Sec. 6.2.3 builds on. "gradient" is the
+gradient of E_w^Q = w ||q - g(x)||^2 on the blended output, o_k += 2 eta w a_k (q - g(x)).
+Measured on planar arms (20-30 trials, benchmarks/bootstrap.py --rule): "local" meets the thesis-level
+targets at eta = 0.1 (m = 5: median D^X 0.028 m after 100 movements; m = 50: S50 77, S90 390) and at
+eta = 0.5 (m = 5: S50 44); "gradient" couples the units through the blended error and overshoots at
+high rates (m = 5, eta = 0.5: S50 65), though it is fine at eta = 0.1 (m = 50: S50 104, S90 377).
 
 Storage: W (B, m, K, n), o (B, m, K), prototypes (B, K, n); a = normalised responsibilities. Unused
 slots hold a prototype at FAR (1e8 away), so their responsibility is exactly 0 without a mask. Every
@@ -145,7 +147,7 @@ class LocallyLinearMap(Learner):
     @torch.no_grad()
     def update(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
         """One online step on the sample (x, q) with weight w (B,), see the module doc for the two rules.
-        local:    dE/do_k = -w a_k e_k,   dE/dW_k = -w a_k e_k z_k^T,  e_k = q - g_k(x)
+        local:    dE/do_k = -2 w a_k e_k, dE/dW_k = -2 w a_k e_k z_k^T,  e_k = q - g_k(x)
         gradient: dE/do_k = -2 w a_k e,   dE/dW_k = -2 w a_k e z_k^T,  e = q - g(x)"""
         seen = getattr(self, "_seen", None)
         z, a = seen[1:] if seen is not None and seen[0] is x else self._activations(x.unsqueeze(1))
@@ -153,7 +155,7 @@ class LocallyLinearMap(Learner):
         rate = lr.reshape(-1, 1) if torch.is_tensor(lr) else lr
         if self.rule == "local":
             e = q.unsqueeze(-1) - self._local(z[:, 0])                      # (B, m, K)
-            sa = (rate * w.unsqueeze(-1)) * a[:, 0]                          # (B, K)
+            sa = (2 * rate * w.unsqueeze(-1)) * a[:, 0]                      # (B, K)
         else:
             e = (q - self._predict(z, a)[:, 0]).unsqueeze(-1)                # (B, m, 1)
             sa = (2 * rate * w.unsqueeze(-1)) * a[:, 0]

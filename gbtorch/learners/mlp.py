@@ -13,13 +13,10 @@ import math
 import torch
 from torch import nn
 
+from ..rng import trial_generator
 from .base import Learner
 
 ACTIVATIONS = {"tanh": torch.tanh, "relu": torch.relu, "sigmoid": torch.sigmoid, "softplus": nn.functional.softplus}
-
-
-def _trial_generator(seed: int, trial: int) -> torch.Generator:
-    return torch.Generator().manual_seed((int(seed) * 1_000_003 + int(trial) * 7919 + 23) % (2**63 - 1))
 
 
 class MLP(Learner):
@@ -36,7 +33,7 @@ class MLP(Learner):
         self._home = None if home is None else torch.as_tensor(home).tolist()
         sizes = [in_dim, *self.hidden]
         weights, biases = [], []
-        gens = [_trial_generator(seed, b) for b in range(trials)]
+        gens = [trial_generator(seed, b, "mlp") for b in range(trials)]
         for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
             bound = 1.0 / math.sqrt(fan_in)  # torch.nn.Linear's default uniform range
             w = torch.stack([(2 * torch.rand(fan_in, fan_out, generator=g) - 1) * bound for g in gens])

@@ -13,6 +13,7 @@ import math
 import torch
 from torch import nn
 
+from ..rng import trial_generator
 from .base import Learner
 
 
@@ -44,11 +45,6 @@ def polynomial_features(x: torch.Tensor, degree: int) -> torch.Tensor:
         prev, prev_idx = torch.stack(cols, -1), idx
         feats.append(prev)
     return torch.cat(feats, -1)
-
-
-def trial_generator(seed: int, trial: int, salt: int) -> torch.Generator:
-    """A torch.Generator for one trial: its numbers depend on (seed, trial, salt) only, never on B."""
-    return torch.Generator().manual_seed((int(seed) * 1_000_003 + int(trial) * 7919 + salt) % (2**63 - 1))
 
 
 class Polynomial(Learner):

@@ -1,0 +1,188 @@
+"""Figures, headless (matplotlib's Agg canvas; pyplot and the user's backend are never touched).
+
+- learning_curve: median D^X over movements with 10-90% and 25-75% bands over trials (thesis Fig. 6.4)
+- reach_grid: target grid vs reached grid, with a few overlaid arm postures for planar arms (Fig. 6.3, 5.7)
+- reach_3d: targets vs reached for 3D tasks
+- error_histogram: per-goal errors ||f(g(x*)) - x*|| over all trials and goals
+- reach_figures: the right reach figure(s) for a plant; joint_chain: link positions for postures
+
+Every function writes one PNG and returns its path.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from .evaluate import reach
+
+
+def _figure(w=6.0, h=4.5):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(w, h), dpi=110)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path)
+    return path
+
+
+def _np(t):
+    return torch.as_tensor(t).detach().to(torch.float64).cpu().numpy()
+
+
+def learning_curve(movements, dx, path, title: str | None = None, log_x: bool | None = None) -> Path:
+    """dx (R, B): D^X per evaluation and trial at `movements` (R,). Median, 25-75% and 10-90% bands."""
+    import numpy as np
+
+    r = np.asarray(list(movements), dtype=float)
+    d = _np(dx).reshape(len(r), -1)
+    q = np.quantile(d, [0.1, 0.25, 0.5, 0.75, 0.9], axis=1)
+    fig = _figure()
+    ax = fig.add_subplot()
+    if d.shape[1] > 1:
+        ax.fill_between(r, q[0], q[4], color="tab:blue", alpha=0.18, lw=0, label="10-90%")
+        ax.fill_between(r, q[1], q[3], color="tab:blue", alpha=0.35, lw=0, label="25-75%")
+    ax.plot(r, q[2], color="tab:blue", lw=1.8, label="median" if d.shape[1] > 1 else "D^X")
+    if log_x is None:
+        log_x = r.max() > 100 * max(r[r > 0].min(), 1) if (r > 0).any() else False
+    if log_x:
+        ax.set_xscale("symlog", linthresh=max(1.0, float(r[r > 0].min())) if (r > 0).any() else 1.0)
+    if np.all(d[np.isfinite(d)] > 0):
+        ax.set_yscale("log")
+    ax.set_xlabel("movements r")
+    ax.set_ylabel("$D^X_r$ [m]")
+    ax.set_title(title or f"D^X over movements ({d.shape[1]} trials)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    return _save(fig, path)
+
+
+def joint_chain(plant, q: torch.Tensor) -> torch.Tensor | None:
+    """Positions of the base, every link frame on the effector's branch and the effector, (N, J+2, n), for
+    postures q (N, m); None where the plant has no notion of links (e.g. the BHA)."""
+    from .plants.planar import COORDS, PlanarArm
+    from .plants.urdf import UrdfPlant, branch, load_robot
+
+    inner = plant
+    while not isinstance(inner, (PlanarArm, UrdfPlant)) and hasattr(inner, "plant"):
+        inner = inner.plant
+    with torch.no_grad():
+        if isinstance(inner, PlanarArm):
+            phi = torch.cumsum(q, -1)
+            seg = torch.stack((torch.cos(phi), torch.sin(phi)), -1) * inner.links[:, None]
+            pts = torch.cat((torch.zeros_like(seg[..., :1, :]), torch.cumsum(seg, -2)), -2)
+            return pts[..., [COORDS.index(c) for c in inner.coords]]
+        if isinstance(inner, UrdfPlant):
+            robot = load_robot(inner._kin_text, inner.source)
+            links = [j.child for j in branch(robot, inner.ee_link, inner.source)]
+            pts = [torch.zeros(*q.shape[:-1], inner.outcome_dim, dtype=q.dtype)]
+            for link in links[:-1]:
+                sub = UrdfPlant(inner._kin_text, link, coords=inner.coords, joints=inner.joints, home=inner.home,
+                                lower=inner.lower, upper=inner.upper, dtype=inner.home.dtype)
+                pts.append(sub(q))
+            pts.append(inner(q))
+            return torch.stack(pts, -2)
+    return None
+
+
+def reach_grid(goals, reached, path, postures=None, title: str | None = None, lengths=None) -> Path:
+    """2D: targets (K, 2) as circles, reached points (K, 2) as crosses joined to their targets, and
+    optional postures (P, J, 2) as grey polylines."""
+    g, x = _np(goals), _np(reached)
+    fig = _figure(5.5, 5.5)
+    ax = fig.add_subplot()
+    if postures is not None:
+        for i, p in enumerate(_np(postures)):
+            ax.plot(p[:, 0], p[:, 1], "-o", color="0.55", ms=2.5, lw=1.0, alpha=0.8,
+                    label="postures g(x*)" if i == 0 else None)
+    for a, b in zip(g, x):
+        ax.plot([a[0], b[0]], [a[1], b[1]], color="tab:red", lw=0.8, alpha=0.7)
+    ax.scatter(g[:, 0], g[:, 1], s=36, facecolors="none", edgecolors="tab:blue", label="targets x*")
+    ax.scatter(x[:, 0], x[:, 1], s=22, marker="x", color="tab:red", label="reached f(g(x*))")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title or "targets vs reached")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    return _save(fig, path)
+
+
+def reach_3d(goals, reached, path, title: str | None = None) -> Path:
+    """3D: targets (K, 3) and reached points (K, 3) joined by error segments."""
+    g, x = _np(goals), _np(reached)
+    fig = _figure(6.0, 5.5)
+    ax = fig.add_subplot(projection="3d")
+    for a, b in zip(g, x):
+        ax.plot([a[0], b[0]], [a[1], b[1]], [a[2], b[2]], color="tab:red", lw=0.8, alpha=0.7)
+    ax.scatter(g[:, 0], g[:, 1], g[:, 2], s=20, facecolors="none", edgecolors="tab:blue", label="targets x*")
+    ax.scatter(x[:, 0], x[:, 1], x[:, 2], s=14, marker="x", color="tab:red", label="reached")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title(title or "targets vs reached")
+    ax.legend(loc="upper left", fontsize=8)
+    return _save(fig, path)
+
+
+def error_histogram(errors, path, title: str | None = None, bins: int = 30) -> Path:
+    """Histogram of per-goal errors (any shape, e.g. (B, K)); mean and median marked."""
+    import numpy as np
+
+    e = _np(errors).ravel()
+    e = e[np.isfinite(e)]
+    fig = _figure()
+    ax = fig.add_subplot()
+    ax.hist(e * 1000, bins=bins, color="tab:blue", alpha=0.75)
+    if e.size:
+        ax.axvline(np.median(e) * 1000, color="k", lw=1.2, label=f"median {np.median(e) * 1000:.1f} mm")
+        ax.axvline(e.mean() * 1000, color="tab:red", lw=1.2, ls="--", label=f"mean {e.mean() * 1000:.1f} mm")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("||f(g(x*)) - x*|| [mm]")
+    ax.set_ylabel("goals (all trials)")
+    ax.set_title(title or f"per-goal errors ({e.size})")
+    ax.grid(True, alpha=0.3)
+    return _save(fig, path)
+
+
+def _posture_goals(goals: torch.Tensor, count: int) -> list[int]:
+    """Indices of a few spread-out goals: the corners of the set's bounding box and its centre."""
+    K = goals.shape[0]
+    if K <= count:
+        return list(range(K))
+    lo, hi = goals.min(0).values, goals.max(0).values
+    picks = []
+    anchors = [lo, hi, torch.stack((lo[0], hi[1])) if goals.shape[1] == 2 else hi,
+               torch.stack((hi[0], lo[1])) if goals.shape[1] == 2 else lo, (lo + hi) / 2]
+    for a in anchors[:count]:
+        k = int((goals - a).norm(dim=-1).argmin())
+        if k not in picks:
+            picks.append(k)
+    return picks
+
+
+def reach_figures(plant, learner, goals, out_dir, trial: int = 0, title: str = "", postures: int = 5) -> list[Path]:
+    """reach_grid (2D, with postures for arms) or reach_3d (3D) of one trial into out_dir; [] for 1D."""
+    out_dir = Path(out_dir)
+    q, x = reach(plant, learner, goals)
+    q, x = q[trial], x[trial]
+    n = goals.shape[-1]
+    label = f"{title + ': ' if title else ''}trial {trial}"
+    if n == 2:
+        chain = None
+        try:
+            chain = joint_chain(plant, q[_posture_goals(goals, postures)]) if postures else None
+        except Exception:  # noqa: BLE001 - postures are decoration
+            chain = None
+        return [reach_grid(goals, x, out_dir / "reach_grid.png", chain, title=f"{label}: targets vs reached")]
+    if n == 3:
+        return [reach_3d(goals, x, out_dir / "reach_3d.png", title=f"{label}: targets vs reached")]
+    return []

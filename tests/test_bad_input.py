@@ -1,0 +1,188 @@
+"""The bad-input table (README "Bad input"): every row is a one-line error naming the problem (exit 2,
+no traceback) or a documented safe behaviour. One test per row."""
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import train as T  # noqa: E402
+from gbtorch import cli  # noqa: E402
+from gbtorch.babbling.online import OnlineGoalBabbling  # noqa: E402
+from gbtorch.checkpoint import CheckpointError, load_checkpoint, load_learner_state, restore  # noqa: E402
+from gbtorch.learners.llm import LocallyLinearMap  # noqa: E402
+from gbtorch.plants.planar import PlanarArm  # noqa: E402
+
+URDF5 = ROOT / "urdf" / "planar_5.urdf"
+TINY = ["--trials", "1", "--movements", "1", "--quiet", "--no-plots"]
+GRID = ["--goals", "0.1:0.7:3,-0.3:0.3:3"]
+
+
+def fails(capsys, main, argv, *words):
+    """main(argv) exits 2 with one 'error: ...' line on stderr containing every word, and no traceback."""
+    rc = main([str(a) for a in argv])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, err
+    assert len(err.splitlines()) == 1 and err.startswith("error: "), err
+    assert "Traceback" not in err
+    for w in words:
+        assert w in err, (w, err)
+    return err
+
+
+@pytest.fixture(scope="module")
+def ckpt(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ck")
+    assert T.main(["--trials", "2", "--movements", "1", "--quiet", "--no-plots", "--out", str(out)]) == 0
+    return out / "checkpoint.pt"
+
+
+# -- robot description ------------------------------------------------------------------------------
+def test_missing_urdf(capsys, tmp_path):
+    fails(capsys, T.main, [tmp_path / "nope.urdf", "--ee", "tip", *GRID, *TINY, "--out", tmp_path], "URDF file not found")
+
+
+def test_corrupt_urdf(capsys, tmp_path):
+    bad = tmp_path / "bad.urdf"
+    bad.write_text('<robot name="x"><link name="a"/><joint')
+    fails(capsys, T.main, [bad, "--ee", "tip", *GRID, *TINY, "--out", tmp_path], "malformed URDF")
+
+
+def test_empty_urdf(capsys, tmp_path):
+    empty = tmp_path / "empty.urdf"
+    empty.write_text("  \n")
+    fails(capsys, T.main, [empty, "--ee", "tip", *GRID, *TINY, "--out", tmp_path], "URDF file is empty")
+
+
+def test_unknown_end_effector_link(capsys, tmp_path):
+    fails(capsys, T.main, [URDF5, "--ee", "hand", *GRID, *TINY, "--out", tmp_path],
+          "unknown end-effector link 'hand'", "links are: base")
+
+
+def test_unknown_joint(capsys, tmp_path):
+    fails(capsys, T.main, [URDF5, "--ee", "tip", "--joints", "j1,jX", *GRID, *TINY, "--out", tmp_path],
+          "unknown joint 'jX'", "actuated joints: j1")
+
+
+# -- presets and goals ------------------------------------------------------------------------------
+def test_preset_unknown_key(capsys, tmp_path):
+    p = tmp_path / "p.toml"
+    p.write_text('name = "p"\n[babbling]\nlearning_rate = 0.1\n')
+    fails(capsys, T.main, [p, *TINY, "--out", tmp_path], "unknown key babbling.'learning_rate'", "lr")
+
+
+def test_preset_wrong_type(capsys, tmp_path):
+    p = tmp_path / "p.toml"
+    p.write_text('[run]\ntrials = "ten"\n')
+    fails(capsys, T.main, [p, *TINY, "--out", tmp_path], "run.trials must be int", "'ten'")
+
+
+def test_goals_wrong_dimension(capsys, tmp_path, ckpt):
+    fails(capsys, T.main, ["--goals", "0.1:0.7:5", *TINY, "--out", tmp_path], "goals have dimension", "observes 2")
+    fails(capsys, cli.main, [ckpt, "--goals", "0.1:0.7:3,0:1:2,0:1:2"], "3 coordinates per goal", "observes 2")
+
+
+# -- plant observations -----------------------------------------------------------------------------
+class FlakySensor(PlanarArm):
+    """Every 7th step returns NaN (trial 0) or inf (trial 1) for the observed outcome."""
+
+    def __init__(self):
+        super().__init__(3, dtype=torch.float64)
+        self.calls = 0
+
+    def step(self, q_cmd):
+        q, x = super().step(q_cmd)
+        self.calls += 1
+        if self.calls % 7 == 0:
+            x = x.clone()
+            x[self.calls % 2] = float("nan") if self.calls % 2 == 0 else float("inf")
+        return q, x
+
+
+class Spy(LocallyLinearMap):
+    seen = []
+
+    def update(self, x, q, w, lr):
+        Spy.seen.append((x.clone(), q.clone(), w.clone()))
+        super().update(x, q, w, lr)
+
+
+def test_nonfinite_observation_is_skipped_counted_and_never_learned(tmp_path):
+    plant = FlakySensor()
+    learner = Spy(2, 2, 3, plant.home, plant.home_outcome(), dtype=torch.float64)
+    goals = torch.tensor([[0.3, 0.2], [0.5, -0.1]], dtype=torch.float64)
+    loop = OnlineGoalBabbling(plant, learner, goals, seed=1)
+    Spy.seen.clear()
+    loop.run_movements(4)
+    assert loop.skipped == 100 // 7                                # one trial per bad step, counted
+    assert all(torch.isfinite(x).all() and torch.isfinite(q).all() for x, q, _ in Spy.seen)  # never seen
+    bad = [i for i in range(100) if (i + 1) % 7 == 0]
+    for i in bad:
+        assert Spy.seen[i][2][(i + 1) % 2] == 0                    # weight 0 for the bad trial
+    assert all(torch.isfinite(p).all() for p in learner.state_dict().values() if p.is_floating_point())
+
+
+# -- checkpoints ------------------------------------------------------------------------------------
+def test_checkpoint_for_another_robot(capsys, ckpt, tmp_path):
+    fails(capsys, T.main, [ROOT / "robots" / "planar20.toml", "--resume", ckpt, "--quiet", "--out", tmp_path],
+          "checkpoint is for URDF planar_5.urdf", "not URDF planar_20.urdf")
+    with pytest.raises(CheckpointError, match="checkpoint is for"):
+        restore(ckpt, plant=PlanarArm(5))
+
+
+def test_checkpoint_for_another_learner_shape(ckpt):
+    ck = load_checkpoint(ckpt)
+    with pytest.raises(CheckpointError, match="trials=2, this learner 3"):
+        load_learner_state(LocallyLinearMap(3, 2, 5, torch.zeros(5), torch.zeros(2)), ck)
+    with pytest.raises(CheckpointError, match="out_dim=5, this learner 4"):
+        load_learner_state(LocallyLinearMap(2, 2, 4, torch.zeros(4), torch.zeros(2)), ck)
+    ck["learner_state"] = {**ck["learner_state"], "o": ck["learner_state"]["o"][..., :3]}
+    with pytest.raises(CheckpointError, match="does not fit this learner"):
+        load_learner_state(LocallyLinearMap(2, 2, 5, torch.zeros(5), torch.zeros(2)), ck)
+
+
+def test_truncated_checkpoint(capsys, ckpt, tmp_path):
+    cut = tmp_path / "cut.pt"
+    data = ckpt.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    fails(capsys, cli.main, [cut], "truncated or corrupt")
+    fails(capsys, T.main, ["--resume", cut, "--quiet"], "truncated or corrupt")
+    (tmp_path / "zero.pt").write_bytes(b"")
+    fails(capsys, cli.main, [tmp_path / "zero.pt"], "checkpoint file is empty")
+    fails(capsys, cli.main, [tmp_path / "absent.pt"], "checkpoint not found")
+
+
+def test_checkpoint_from_newer_format(capsys, ckpt, tmp_path):
+    state = torch.load(ckpt, weights_only=True)
+    state["format_version"] = 99
+    newer = tmp_path / "newer.pt"
+    torch.save(state, newer)
+    fails(capsys, cli.main, [newer], "format version 99", "upgrade gbtorch")
+
+
+def test_resume_cannot_change_the_experiment(capsys, ckpt):
+    fails(capsys, T.main, ["--resume", ckpt, "--trials", "5", "--quiet"], "--trials cannot change when resuming")
+
+
+# -- environment ------------------------------------------------------------------------------------
+@pytest.mark.skipif(torch.cuda.is_available(), reason="CUDA is available here")
+def test_device_cuda_without_cuda(capsys, ckpt, tmp_path):
+    fails(capsys, T.main, ["--device", "cuda", *TINY, "--out", tmp_path], "CUDA is not available", "--device cpu")
+    fails(capsys, cli.main, [ckpt, "--device", "cuda"], "CUDA is not available")
+
+
+def test_output_directory_not_writable(capsys, tmp_path, ckpt):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    fails(capsys, T.main, [*TINY, "--out", blocker / "run"], "output directory", "is not writable")
+    fails(capsys, cli.main, [ckpt, "--plot", blocker / "figs"], "plot directory", "is not writable")
+    import os
+
+    if os.geteuid() != 0:  # root writes anywhere; the read-only case is only testable as a user
+        ro = tmp_path / "ro"
+        ro.mkdir(mode=0o500)
+        fails(capsys, T.main, [*TINY, "--out", ro], "is not writable")

@@ -1,0 +1,204 @@
+"""Checkpoints: contents, atomic writes, and exact resume (interrupted anywhere == uninterrupted)."""
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import train as T  # noqa: E402
+from gbtorch.checkpoint import (FORMAT_VERSION, CheckpointError, load_checkpoint, load_learner_state,  # noqa: E402
+                                restore)
+
+ARGS = ["--trials", "2", "--movements", "8", "--eval-every", "2", "--quiet"]
+
+
+def cfg_of(*extra):
+    return T.config_from_args(T.parse_args([*ARGS, *extra]))
+
+
+def same(v, w) -> bool:
+    if torch.is_tensor(v):
+        return torch.is_tensor(w) and v.dtype == w.dtype and torch.equal(v, w)
+    if isinstance(v, dict):
+        return isinstance(w, dict) and v.keys() == w.keys() and all(same(v[k], w[k]) for k in v)
+    return v == w
+
+
+def same_outputs(a: Path, b: Path):
+    assert (a / "metrics.csv").read_text() == (b / "metrics.csv").read_text()
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    for s in (sa, sb):
+        s.pop("seconds")
+        s.pop("interrupted")
+    assert sa == sb
+    ca, cb = load_checkpoint(a / "checkpoint.pt"), load_checkpoint(b / "checkpoint.pt")
+    assert ca["learner_state"].keys() == cb["learner_state"].keys()
+    for k, v in ca["learner_state"].items():
+        assert torch.equal(v, cb["learner_state"][k]), k
+    for k, v in ca["loop_state"].items():
+        w = cb["loop_state"][k]
+        assert same(v, w), k
+    assert same(ca["plant_state"], cb["plant_state"])
+    assert ca["samples"] == cb["samples"]
+
+
+@pytest.fixture(scope="module")
+def full(tmp_path_factory):
+    out = tmp_path_factory.mktemp("full")
+    T.train(cfg_of(), out, quiet=True, plots=False)
+    return out
+
+
+def test_contents(full):
+    ck = load_checkpoint(full / "checkpoint.pt")
+    assert ck["format_version"] == FORMAT_VERSION and ck["gbtorch_version"]
+    assert ck["learner_class"] == "gbtorch.learners.llm.LocallyLinearMap"
+    assert ck["learner_config"]["trials"] == 2 and ck["learner_config"]["out_dim"] == 5
+    assert ck["config"]["run"]["movements"] == 8 and ck["config"]["plant"]["ee"] == "tip"
+    text = ck["plant"]["urdf_text"]
+    assert hashlib.sha256(text.encode()).hexdigest() == ck["plant"]["sha256"]
+    assert ck["samples"] == 8 * 25 and ck["movements"] == 8
+    assert ck["rng"]["kind"] == "counter" and ck["rng"]["t"] == 200 and set(ck["rng"]["global"]) >= {"torch", "python"}
+    assert "home" in ck["plant_state"] and ck["goals"].shape == (25, 2)
+    assert len(ck["history"]["rows"]) == 5 and ck["history"]["curve"].shape == (5, 2)
+    assert not [p for p in full.iterdir() if p.suffix == ".tmp"]  # atomic: no temp files left
+
+
+@pytest.mark.parametrize("stop_at", [137, 100])  # mid-movement, and exactly on a movement/eval boundary
+def test_interrupt_anywhere_then_resume_is_bit_identical(full, tmp_path, stop_at):
+    s = T.train(cfg_of(), tmp_path, quiet=True, plots=False, stop=lambda loop: loop.t >= stop_at)
+    assert s["interrupted"] and s["samples"] == stop_at
+    ck = load_checkpoint(tmp_path / "checkpoint.pt")
+    T.train(ck["config"], tmp_path, quiet=True, plots=False, resume=ck)
+    same_outputs(full, tmp_path)
+
+
+def test_crash_then_resume_from_periodic_checkpoint(full, tmp_path):
+    def crash(loop):
+        if loop.t == 160:  # killed without any chance to save: the movement-4 checkpoint is what is left
+            raise RuntimeError("power cut")
+        return False
+
+    with pytest.raises(RuntimeError):
+        T.train(cfg_of(), tmp_path, quiet=True, plots=False, checkpoint_every=3, stop=crash)
+    ck = load_checkpoint(tmp_path / "checkpoint.pt")
+    assert ck["movements"] == 6
+    T.train(ck["config"], tmp_path, quiet=True, plots=False, resume=ck)
+    same_outputs(full, tmp_path)
+
+
+def test_resume_extends_with_movements(full, tmp_path):
+    """--movements N on resume continues to N in total; equals a run made with N from the start."""
+    T.main([*ARGS, "--movements", "4", "--out", str(tmp_path / "a"), "--no-plots"])
+    assert T.main(["--resume", str(tmp_path / "a" / "checkpoint.pt"), "--movements", "8", "--quiet", "--no-plots"]) == 0
+    full_cfg = json.loads((full / "summary.json").read_text())
+    got = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert got["movements"] == 8 and got["dx_final_median"] == full_cfg["dx_final_median"]
+    assert (tmp_path / "a" / "metrics.csv").read_text() == (full / "metrics.csv").read_text()
+
+
+def test_sigterm_writes_checkpoint_and_resume_matches(tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, str(ROOT / "train.py"), "--trials", "2", "--movements", "100000", "--eval-every", "2",
+           "--quiet", "--no-plots", "--checkpoint-every", "1", "--out", str(out)]
+    p = subprocess.Popen(cmd, cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 40
+    while not (out / "checkpoint.pt").exists() and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(0.3)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=40)
+    assert p.returncode == 130, err
+    assert "resume with" not in err  # quiet
+    ck = load_checkpoint(out / "checkpoint.pt")
+    t = ck["samples"]
+    assert 0 < t < 100000 * 25
+    # continue 1 more movement past where it stopped, compare with a run that was never stopped
+    target = ck["movements"] + 1
+    ref = tmp_path / "ref"
+    cfg = dict(ck["config"], run={**ck["config"]["run"], "movements": target})
+    T.train(cfg, ref, quiet=True, plots=False)
+    T.train(cfg, out, quiet=True, plots=False, resume=ck)
+    same_outputs(ref, out)
+
+
+def test_restore_rebuilds_from_file_alone(full, tmp_path):
+    r = restore(full / "checkpoint.pt")
+    assert r.loop.t == 200 and r.learner.trials == 2 and r.plant.action_dim == 5
+    assert r.plant.source.endswith("planar_5.urdf")
+    ck = load_checkpoint(full)  # a run directory works too
+    assert ck["path"].endswith("checkpoint.pt")
+
+
+def test_load_learner_state_shape_mismatch(full):
+    from gbtorch.learners.llm import LocallyLinearMap
+
+    ck = load_checkpoint(full / "checkpoint.pt")
+    wrong = LocallyLinearMap(2, 2, 3, torch.zeros(3), torch.zeros(2))
+    with pytest.raises(CheckpointError, match="out_dim=5"):
+        load_learner_state(wrong, ck)
+
+
+def _variant(name):
+    if name.startswith("bha"):  # Algorithm 3 on a hull plant with its own buffers; bha-psi: + wrapper learner
+        cfg = T.config_from_args(T.parse_args([str(ROOT / "robots" / "bha.toml"), "--trials", "1", "--movements", "2",
+                                               "--eval-every", "1", "--quiet"]))
+        cfg["goals"]["check"] = "off"
+        if name == "bha":
+            cfg["learner"].pop("coords", None)
+        return cfg, 50
+    cfg = cfg_of("--movements", "3")  # the closed-form planar arm, float64
+    cfg["plant"] = {"type": "planar", "dof": 3}
+    cfg["run"]["dtype"] = "float64"
+    return cfg, 37
+
+
+@pytest.mark.parametrize("name", ["bha", "bha-psi", "planar"])
+def test_resume_other_plants_and_learners(tmp_path, name):
+    cfg, stop_at = _variant(name)
+    T.train(cfg, tmp_path / "full", quiet=True, plots=False)
+    T.train(cfg, tmp_path / "cut", quiet=True, plots=False, stop=lambda loop: loop.t >= stop_at)
+    ck = load_checkpoint(tmp_path / "cut" / "checkpoint.pt")
+    assert ck["samples"] == stop_at
+    T.train(ck["config"], tmp_path / "cut", quiet=True, plots=False, resume=ck)
+    same_outputs(tmp_path / "full", tmp_path / "cut")
+
+
+@pytest.mark.parametrize("kind", ["polynomial", "mlp"])
+def test_rebuild_is_generic_over_learner_class(tmp_path, kind):
+    """Any learner with config() == its constructor arguments comes back from class + config + state_dict."""
+    from gbtorch.babbling.online import OnlineGoalBabbling
+    from gbtorch.checkpoint import save_checkpoint
+    from gbtorch.plants.planar import PlanarArm
+
+    plant = PlanarArm(3)
+    if kind == "polynomial":
+        from gbtorch.learners.polynomial import Polynomial as L
+
+        learner = L(2, 2, 3, degree=2, home=plant.home)
+    else:
+        from gbtorch.learners.mlp import MLP as L
+
+        learner = L(2, 2, 3, hidden=(8,), home=plant.home, seed=3)
+    goals = torch.tensor([[0.4, 0.1], [0.6, -0.2]])
+    loop = OnlineGoalBabbling(plant, learner, goals, seed=2)
+    loop.run_samples(30)
+    cfg = {"name": "t", "plant": {"type": "planar", "dof": 3}, "goals": {"points": goals.tolist()},
+           "learner": {"type": kind}, "run": {"trials": 2}}
+    save_checkpoint(tmp_path / "c.pt", loop, cfg)
+    r = restore(tmp_path / "c.pt")
+    assert type(r.learner) is L and r.loop.t == 30
+    x = torch.rand(2, 5, 2)
+    assert torch.equal(r.learner(x), learner(x))
+    loop.run_samples(20)
+    r.loop.run_samples(20)
+    assert all(torch.equal(a, b) for a, b in zip(learner.state_dict().values(), r.learner.state_dict().values()))
