@@ -34,7 +34,7 @@ HERE = Path(__file__).resolve().parent
 DEFAULT_PRESET = HERE / "robots" / "planar5.toml"
 METRICS_HEADER = ["movement", "dx_mean", "dx_median", "dx_q10", "dx_q25", "dx_q75", "dx_q90", "home_median"]
 # flags that define the experiment: fixed by the checkpoint when resuming
-_FIXED_ON_RESUME = ("ee", "coords", "joints", "goals", "trials", "seed", "lr", "dtype")
+_FIXED_ON_RESUME = ("ee", "coords", "joints", "goals", "trials", "seed", "lr", "learner", "dtype")
 
 
 def parse_args(argv=None):
@@ -48,6 +48,8 @@ def parse_args(argv=None):
     ap.add_argument("--movements", type=int, help="movements per trial (L samples each); with --resume the total to reach")
     ap.add_argument("--seed", type=int)
     ap.add_argument("--lr", type=float, help="learning rate eta")
+    ap.add_argument("--learner", choices=list(C.LEARNERS), help="inverse model: llm (default), poly or mlp; "
+                    "learner settings of another type in the preset are dropped")
     ap.add_argument("--eval-every", type=int, help="evaluate D^X every N movements")
     ap.add_argument("--out", help="output directory (default runs/latest; with --resume the checkpoint's directory)")
     ap.add_argument("--device", help="cpu or cuda")
@@ -80,6 +82,9 @@ def config_from_args(args) -> dict:
         cfg["goals"] = {"points": C.parse_goal_spec(args.goals, torch.float64).tolist()}
     if args.lr is not None:
         cfg.setdefault("babbling", {})["lr"] = args.lr
+    if args.learner and args.learner != cfg.get("learner", {}).get("type", "llm"):
+        keep = {k: v for k, v in cfg.get("learner", {}).items() if k == "coords"}
+        cfg["learner"] = {"type": args.learner, **keep}
     run = cfg.setdefault("run", {})
     for key, val in (("trials", args.trials), ("movements", args.movements), ("seed", args.seed),
                      ("eval_every", args.eval_every), ("device", args.device), ("dtype", args.dtype)):

@@ -45,3 +45,61 @@ def quantiles(v: torch.Tensor, qs=(0.1, 0.25, 0.5, 0.75, 0.9)) -> list[float]:
     """Quantiles of a (B,) tensor as floats (linear interpolation, as numpy's default)."""
     v = v.detach().to(torch.float64).cpu()
     return [float(torch.quantile(v, q)) for q in qs]
+
+
+def _per_trial_goals(learner, goals: torch.Tensor) -> torch.Tensor:
+    return goals if goals.dim() == 3 else goals.unsqueeze(0).expand(learner.trials, *goals.shape)
+
+
+@torch.no_grad()
+def feedback_reach(plant, learner, goals: torch.Tensor, alpha: float = 0.02, steps: int = 75):
+    """Cartesian feedback on top of g (Sec. 7.3.2): x̂*_0 = x*, x̂*_t = x̂*_{t-1} + alpha (x* - x_{t-1}),
+    command g(x̂*_t). Thesis: alpha = 0.02 at 5 Hz for 15 s (75 steps) after 5 s of feedforward (the
+    static simulation settles at once, so the feedforward phase is one step). Uses plant.execute/forward
+    only, so no wrapper clock moves. goals (K, n), or (B, K, n) one set per trial.
+    Returns commands q* (B, K, m), executed q (B, K, m), outcomes x (B, K, n)."""
+    target = _per_trial_goals(learner, goals)
+    shifted = target.clone()
+    q_cmd = learner(shifted)
+    q = plant.execute(q_cmd)
+    x = plant(q)
+    for _ in range(int(steps)):
+        shifted = shifted + alpha * (target - x)
+        q_cmd = learner(shifted)
+        q = plant.execute(q_cmd)
+        x = plant(q)
+    return q_cmd, q, x
+
+
+def pearson(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Pearson correlation along the last dim (float64); NaN where either side has zero variance."""
+    a, b = a.to(torch.float64), b.to(torch.float64)
+    a = a - a.mean(-1, keepdim=True)
+    b = b - b.mean(-1, keepdim=True)
+    return (a * b).sum(-1) / ((a * a).sum(-1) * (b * b).sum(-1)).sqrt()
+
+
+def failure_correlation(goals: torch.Tensor, x: torch.Tensor, q_cmd: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+    """(7.4) C^q_x = rho[ ||x*_k - x_k||, ||q*_k - q_k|| ]_k per trial: (B,). goals (K, n) or (B, K, n)."""
+    return pearson((x - goals).norm(dim=-1), (q_cmd - q).norm(dim=-1))
+
+
+@torch.no_grad()
+def feedforward_reach(plant, learner, goals: torch.Tensor):
+    """Commands g(x*), executed c(g(x*)) and outcomes: (B, K, m), (B, K, m), (B, K, n); goals (K, n) or (B, K, n)."""
+    q_cmd = learner(_per_trial_goals(learner, goals))
+    q = plant.execute(q_cmd)
+    return q_cmd, q, plant(q)
+
+
+def angular_radial_errors(goals: torch.Tensor, x: torch.Tensor, central=None):
+    """Sec. 7.3.1 split of the error: angular = distance of x/||x|| and x*/||x*|| on the unit sphere (1 m),
+    over the goals in `central` (bool (K,), default all); radial = |psi_1(x) - psi_1(x*)| = | sgn(x_3)||x|| -
+    sgn(x*_3)||x*|| | over all goals. Returns per-trial means (B,), (B,)."""
+    unit = lambda v: v / v.norm(dim=-1, keepdim=True)
+    ang = (unit(x) - unit(goals)).norm(dim=-1)
+    if central is not None:
+        ang = ang[..., central]
+    s = lambda v: torch.where(v[..., 2] < 0, -1.0, 1.0) * v.norm(dim=-1)
+    rad = (s(x) - s(goals)).abs()
+    return ang.mean(-1), rad.mean(-1)

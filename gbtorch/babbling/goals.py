@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 
 import torch
 
@@ -37,3 +38,24 @@ def lerp(a: torch.Tensor, b: torch.Tensor, frac: torch.Tensor) -> torch.Tensor:
     """(6.3) / (6.7): (1 - l/L) a + (l/L) b with frac = l/L of shape (B,); exactly b at l = L."""
     f = frac.unsqueeze(-1)
     return (1 - f) * a + f * b
+
+
+def bha_goal_grid(radii=(0.59, 0.61, 0.63), polar_deg=(4, 8, 12, 16, 20, 24, 28, 32),
+                  azimuth_deg=(0, 72, 144, 216, 288), dtype=torch.float32) -> torch.Tensor:
+    """[SPEC choice] BHA goals (Fig. 7.4): a planar grid of len(radii) x len(polar_deg) = 24 vertices in the
+    vertical half-plane at azimuth 0 beside the trunk (distance from the base r, angle from the vertical
+    axis), rotated about the vertical axis to 5 azimuths: K = 120 goals (K, 3), azimuth-major, then radius,
+    then polar angle. The grid is rectangular in the internal coordinates psi (Sec. 7.2), whose first
+    component is r. Extent: chosen inside the hull-limited reachable set of the torus model
+    (r within [0.58, 0.64] m for polar angles <= 34 deg in every 30-deg azimuth sector, estimated from 4e5
+    postures biased to the hull boundary: Dirichlet(0.15) mixtures of each segment's 8 corners); every goal
+    is reached to < 1e-3 mm by projected gradient descent in the hulls (benchmarks/bha.py --check-goals). The three radii are the three target "layers"; the central
+    layer (r = 0.61) is the one the angular error is measured on (Sec. 7.3.1)."""
+    pts = []
+    for az in azimuth_deg:
+        a = math.radians(float(az))
+        for r in radii:
+            for pol in polar_deg:
+                t = math.radians(float(pol))
+                pts.append([r * math.sin(t) * math.cos(a), r * math.sin(t) * math.sin(a), r * math.cos(t)])
+    return torch.tensor(pts, dtype=dtype)

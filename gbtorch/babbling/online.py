@@ -6,6 +6,14 @@ weight w_t (6.4-6.6); one online learner step on (x_t, q_t, w_t); random-walk st
 After a goal-directed movement the next goes home with probability p_home; after home, the next
 movement starts from x_home. Samples with non-finite q or x from the plant get weight 0, are never
 shown to the learner, and are counted in `skipped`.
+
+Modified online goal babbling (Algorithm 3, Sec. 7.2), selected by `OnlineParams.delta_psi`: goal
+paths with homogeneous step length delta_psi toward the end-point (7.1), homeward paths with step
+delta_q in action space from the last command (7.3); a movement ends (per trial) with the step that
+lands on its end-point. Learning always uses the executed q. If the learner has internal coordinates
+(`learner.internal` and `learner.inner`, see babbling/internal.py), goals, paths, observations,
+weights and learning are all in those coordinates; evaluation stays cartesian through the wrapper.
+`OnlineParams.bha()` gives Table 7.2's values.
 """
 from __future__ import annotations
 
@@ -31,9 +39,25 @@ class OnlineParams:
     sigma_b: float | None = None        # amplitude of b; None: = sigma (Table 7.2 separates them)
     sigma_delta_b: float | None = None  # walk step of b; None: = sigma_delta
     lr: float = 0.1             # learning rate eta (Sec. 6.2.3)
+    delta_psi: float | None = None  # Alg. 3 goal step length (7.1); None: Alg. 2's L-step paths
+    delta_q: float | None = None    # Alg. 3 home step length in action space (7.3); needs delta_psi
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+    @property
+    def homogeneous(self) -> bool:
+        """True for Algorithm 3's homogeneous-velocity paths."""
+        return self.delta_psi is not None
+
+    @classmethod
+    def bha(cls, **overrides) -> "OnlineParams":
+        """Table 7.2 (Sec. 7.3): delta_psi 0.01, delta_q 0.002 m, p_home 0.1, sigma^A 0.0025, sigma^b 0.005,
+        sigma_Delta = 0.1 sigma each, eta 0.05 (LLM radius d = 0.1 is the learner's)."""
+        kw = dict(p_home=0.1, sigma=0.0025, sigma_delta=0.00025, sigma_b=0.005, sigma_delta_b=0.0005, lr=0.05,
+                  delta_psi=0.01, delta_q=0.002)
+        kw.update(overrides)
+        return cls(**kw)
 
 
 class OnlineGoalBabbling:
@@ -70,6 +94,8 @@ class OnlineGoalBabbling:
         self.q_prev = home.expand(B, m).clone()
         self.xs_prev = self.x_home.expand(B, n).clone()
         self.x_end = self._draw_goals(torch.ones(B, dtype=torch.bool, device=device))
+        if p.homogeneous:
+            self._init_alg3(learner)
 
     @property
     def trials(self) -> int:
@@ -77,7 +103,9 @@ class OnlineGoalBabbling:
 
     @property
     def movements(self) -> int:
-        """Completed movements r (goal-directed and homeward; lock-step, so the same for all trials)."""
+        """Completed movements r (goal-directed and homeward; lock-step, so the same for all trials).
+        Algorithm 3: nominal movements t // L (its paths have their own lengths; the actual per-trial
+        counts are `movement_count`), so schedules in movements mean samples everywhere."""
         return self.t // self.params.L
 
     def _draw_goals(self, where: torch.Tensor, current=None) -> torch.Tensor:
@@ -88,7 +116,9 @@ class OnlineGoalBabbling:
 
     @torch.no_grad()
     def sample(self) -> None:
-        """One sample of Algorithm 2 for every trial."""
+        """One sample of Algorithm 2 (or 3, see OnlineParams.delta_psi) for every trial."""
+        if self._alg3:
+            return self._sample_alg3()
         p, L = self.params, self.params.L
         self.progress += 1
         frac = self.progress.to(self.q_home.dtype) / L
@@ -123,20 +153,120 @@ class OnlineGoalBabbling:
         self.progress.zero_()
 
     def run_movements(self, movements: int) -> None:
-        """Advance every trial by `movements` movements."""
+        """Advance every trial by `movements` movements (Algorithm 3: movements * L samples)."""
         for _ in range(int(movements) * self.params.L):
             self.sample()
+
+    def run_samples(self, samples: int) -> None:
+        """Advance every trial by `samples` samples."""
+        for _ in range(int(samples)):
+            self.sample()
+
+    # -- Algorithm 3 (Sec. 7.2) ------------------------------------------------------------------------
+    _alg3 = False
+
+    def _init_alg3(self, learner) -> None:
+        p = self.params
+        if p.delta_q is None or not p.delta_psi > 0 or not p.delta_q > 0:
+            raise ValueError(f"Algorithm 3 needs positive delta_psi and delta_q, got {p.delta_psi}, {p.delta_q}")
+        self._alg3 = True
+        internal = getattr(learner, "internal", None)
+        self.g = learner.inner if internal is not None else learner     # the model that is learned
+        self.to_internal = internal if internal is not None else (lambda x: x)
+        B, n, m = self.trials, self.plant.outcome_dim, self.plant.action_dim
+        dev = self.q_home.device
+        self.goals_internal = self.to_internal(self.goals)
+        self.movement_count = torch.zeros(B, dtype=torch.long, device=dev)
+        self.goal_directed = torch.ones(B, dtype=torch.bool, device=dev)
+        psi_home = self.to_internal(self.x_home).expand(B, n)
+        self.target = psi_home.clone()                                  # psi*_t, the last goal
+        self.q_cmd = self.q_home.expand(B, m).clone()                  # q*_t, the last command
+        self.x_prev = psi_home.clone()                                  # psi_{t-1} observed (internal)
+        self.q_prev = self.q_home.expand(B, m).clone()                 # q_{t-1} executed
+        self.xs_prev = psi_home.clone()                                 # psi*_{t-1} (virtual at home)
+        self.x_end = self._draw_end(torch.ones(B, dtype=torch.bool, device=dev), self.target)
+
+    def set_goals(self, goals: torch.Tensor) -> None:
+        """Algorithm 3: replace the goal set, (K, n) for all trials or (B, K, n) one per trial (e.g. goals that
+        scale with a growing robot); the current movements keep their end-points."""
+        if not self._alg3:
+            raise ValueError("set_goals is for Algorithm 3 (OnlineParams.delta_psi); Alg. 2 keeps its goals")
+        goals = torch.as_tensor(goals, dtype=self.goals.dtype, device=self.goals.device)
+        n = self.plant.outcome_dim
+        if goals.shape[-1] != n or goals.dim() not in (2, 3) or (goals.dim() == 3 and goals.shape[0] != self.trials):
+            raise ValueError(f"goals must be (K, {n}) or ({self.trials}, K, {n}), got {tuple(goals.shape)}")
+        self.goals = goals
+        self.goals_internal = self.to_internal(goals)
+
+    def _draw_end(self, where: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
+        u = self.rng.uniform("online3/goal", self.t)
+        gi = self.goals_internal
+        K = gi.shape[-2]
+        k = (u * K).long().clamp_max(K - 1)
+        new = gi[k] if gi.dim() == 2 else gi[torch.arange(gi.shape[0], device=k.device), k]
+        return torch.where(where.unsqueeze(-1), new, current)
+
+    @staticmethod
+    def _toward(a: torch.Tensor, b: torch.Tensor, step: float):
+        """(7.1)/(7.3): a + step (b − a)/||b − a||, or b itself (and arrived) where ||b − a|| <= step."""
+        d = b - a
+        dist = d.norm(dim=-1, keepdim=True)
+        arrived = dist <= step
+        nxt = a + (step / dist.clamp_min(torch.finfo(a.dtype).tiny)) * d
+        return torch.where(arrived, b, nxt), arrived.squeeze(-1)
+
+    def _sample_alg3(self) -> None:
+        p = self.params
+        gd = self.goal_directed
+        q_home = self.plant.home.to(self.q_cmd)                          # follows the plant (Growth scales it)
+        target, at_goal = self._toward(self.target, self.x_end, p.delta_psi)             # (7.1)
+        q_goal = self.g(target) + self.perturbation(target)                              # (7.2)
+        q_back, at_home = self._toward(self.q_cmd, q_home.expand_as(self.q_cmd), p.delta_q)  # (7.3)
+        q_cmd = torch.where(gd.unsqueeze(-1), q_goal, q_back)
+        q, x = self.plant.step(q_cmd)
+        x = self.to_internal(x)
+        ok = torch.isfinite(x).all(-1) & torch.isfinite(q).all(-1)
+        if not bool(ok.all()):
+            self.skipped += int((~ok).sum())
+            x = torch.where(ok.unsqueeze(-1), x, self.x_prev)
+            q = torch.where(ok.unsqueeze(-1), q, self.q_prev)
+        xs_eff = torch.where(gd.unsqueeze(-1), target, x)                                # virtual goal at home
+        w = goal_babbling_weight(xs_eff - self.xs_prev, x - self.x_prev, q - self.q_prev, gd) * ok
+        learner_step(self.g, x, q, w, p.lr)                                              # executed q, never q*
+        self.perturbation.step(self.t)
+        self.x_prev, self.q_prev, self.xs_prev, self.q_cmd = x, q, xs_eff, q_cmd
+        self.target = torch.where(gd.unsqueeze(-1), target, self.target)
+        self.t += 1
+        ended = torch.where(gd, at_goal, at_home)
+        if bool(ended.any()):
+            self._end_movement_alg3(ended)
+
+    def _end_movement_alg3(self, ended: torch.Tensor) -> None:
+        gd = self.goal_directed
+        go_home = ended & gd & (self.rng.uniform("online3/home", self.t) < self.params.p_home)
+        back = ended & ~gd                                  # homeward movement done: psi* <- psi_home
+        if bool(back.any()):
+            psi_home = self.to_internal(self.plant.home_outcome()).to(self.target)
+            self.target = torch.where(back.unsqueeze(-1), psi_home.expand_as(self.target), self.target)
+        self.goal_directed = torch.where(ended, ~go_home, gd)
+        self.x_end = self._draw_end(ended & self.goal_directed, self.x_end)
+        self.movement_count += ended.long()
 
     # -- checkpoint state -------------------------------------------------------------------------
     _STATE = ("progress", "goal_directed", "x_start", "q_start", "x_end", "x_prev", "q_prev", "xs_prev")
 
+    _STATE3 = ("movement_count", "goal_directed", "target", "q_cmd", "x_end", "x_prev", "q_prev", "xs_prev")
+
+    def _state_keys(self):
+        return self._STATE3 if self._alg3 else self._STATE
+
     def state_dict(self) -> dict:
         return {"t": self.t, "skipped": self.skipped, "seed": self.rng.seed, "trial_ids": list(self.rng.trial_ids),
                 "perturbation": self.perturbation.state_dict(),
-                **{k: getattr(self, k).clone() for k in self._STATE}}
+                **{k: getattr(self, k).clone() for k in self._state_keys()}}
 
     def load_state_dict(self, state: dict) -> None:
         self.t, self.skipped = int(state["t"]), int(state["skipped"])
         self.perturbation.load_state_dict(state["perturbation"])
-        for k in self._STATE:
+        for k in self._state_keys():
             setattr(self, k, state[k].to(getattr(self, k).device))
