@@ -119,28 +119,53 @@ class OnlineGoalBabbling:
         """One sample of Algorithm 2 (or 3, see OnlineParams.delta_psi) for every trial."""
         if self._alg3:
             return self._sample_alg3()
-        p, L = self.params, self.params.L
+        L = self.params.L
         self.progress += 1
-        frac = self.progress.to(self.q_home.dtype) / L
-        gd = self.goal_directed
-        xs = lerp(self.x_start, self.x_end, frac)                                     # (6.3)
-        q_goal = self.learner(xs) + self.perturbation(xs)                             # (6.2)
-        q_back = lerp(self.q_start, self.q_home.expand_as(self.q_start), frac)        # (6.7)
-        q_cmd = torch.where(gd.unsqueeze(-1), q_goal, q_back)
+        frac = (self.t % L + 1) / L                       # lock-step: l / L is the same for every trial
+        home = self._homeward                             # None: no trial homeward; True: all; else a mask
+        xs = (1 - frac) * self.x_start + frac * self.x_end                            # (6.3)
+        if home is not True:
+            q_cmd = self.learner(xs) + self.perturbation(xs)                          # (6.2)
+        if home is not None:
+            q_back = (1 - frac) * self.q_start + frac * self.q_home                   # (6.7)
+            q_cmd = q_back if home is True else torch.where(home.unsqueeze(-1), q_back, q_cmd)
+        q = self._execute_and_learn(self.learner, q_cmd, xs)
+        if frac >= 1:                                     # every trial ends its movement now
+            self._end_movement(q)
+
+    def _execute_and_learn(self, g, q_cmd: torch.Tensor, target: torch.Tensor, observe=None) -> torch.Tensor:
+        """Shared by Alg. 2 and 3: execute q_cmd, observe x (optionally mapped by `observe`), weight the
+        sample (6.4-6.6; virtual goal x* = x on homeward movements), one learner step on the executed q,
+        one step of the perturbation walk (6.11). Returns the executed q."""
         q, x = self.plant.step(q_cmd)
-        ok = torch.isfinite(x).all(-1) & torch.isfinite(q).all(-1)
-        if not bool(ok.all()):
+        if observe is not None:
+            x = observe(x)
+        ok = None
+        if not bool(torch.isfinite(x.sum() + q.sum())):          # rare: find and skip the bad trials
+            ok = torch.isfinite(x).all(-1) & torch.isfinite(q).all(-1)
             self.skipped += int((~ok).sum())
             x = torch.where(ok.unsqueeze(-1), x, self.x_prev)
             q = torch.where(ok.unsqueeze(-1), q, self.q_prev)
-        xs_eff = torch.where(gd.unsqueeze(-1), xs, x)                                 # virtual goal at home
-        w = goal_babbling_weight(xs_eff - self.xs_prev, x - self.x_prev, q - self.q_prev, gd) * ok
-        learner_step(self.learner, x, q, w, p.lr)
-        self.perturbation.step(self.t)                                                # (6.11)
+        gd = None if self._homeward is None else self.goal_directed
+        xs_eff = target if gd is None else torch.where(gd.unsqueeze(-1), target, x)
+        w = goal_babbling_weight(xs_eff - self.xs_prev, x - self.x_prev, q - self.q_prev, gd)
+        if ok is not None:
+            w = w * ok
+        learner_step(g, x, q, w, self.params.lr)
+        self.perturbation.step(self.t)
         self.x_prev, self.q_prev, self.xs_prev = x, q, xs_eff
         self.t += 1
-        if self.progress[0] >= L:   # lock-step: every trial ends its movement now
-            self._end_movement(q)
+        return q
+
+    @property
+    def _homeward(self):
+        """None if every trial is goal-directed, True if every trial goes home, else the (B,) homeward mask."""
+        if self._home_cache is None or self._home_cache[0] is not self.goal_directed:
+            gd = self.goal_directed
+            self._home_cache = (gd, None if bool(gd.all()) else True if not bool(gd.any()) else ~gd)
+        return self._home_cache[1]
+
+    _home_cache = None
 
     def _end_movement(self, q: torch.Tensor) -> None:
         gd = self.goal_directed
@@ -223,20 +248,9 @@ class OnlineGoalBabbling:
         q_goal = self.g(target) + self.perturbation(target)                              # (7.2)
         q_back, at_home = self._toward(self.q_cmd, q_home.expand_as(self.q_cmd), p.delta_q)  # (7.3)
         q_cmd = torch.where(gd.unsqueeze(-1), q_goal, q_back)
-        q, x = self.plant.step(q_cmd)
-        x = self.to_internal(x)
-        ok = torch.isfinite(x).all(-1) & torch.isfinite(q).all(-1)
-        if not bool(ok.all()):
-            self.skipped += int((~ok).sum())
-            x = torch.where(ok.unsqueeze(-1), x, self.x_prev)
-            q = torch.where(ok.unsqueeze(-1), q, self.q_prev)
-        xs_eff = torch.where(gd.unsqueeze(-1), target, x)                                # virtual goal at home
-        w = goal_babbling_weight(xs_eff - self.xs_prev, x - self.x_prev, q - self.q_prev, gd) * ok
-        learner_step(self.g, x, q, w, p.lr)                                              # executed q, never q*
-        self.perturbation.step(self.t)
-        self.x_prev, self.q_prev, self.xs_prev, self.q_cmd = x, q, xs_eff, q_cmd
+        self._execute_and_learn(self.g, q_cmd, target, self.to_internal)                 # executed q, never q*
+        self.q_cmd = q_cmd
         self.target = torch.where(gd.unsqueeze(-1), target, self.target)
-        self.t += 1
         ended = torch.where(gd, at_goal, at_home)
         if bool(ended.any()):
             self._end_movement_alg3(ended)
