@@ -30,7 +30,7 @@ def main(argv=None):
     ap.add_argument("--trials", type=int, default=100)
     ap.add_argument("--dofs", type=int, nargs="+", default=[2, 5, 10, 20, 50])
     ap.add_argument("--rates", type=float, nargs="+", default=[0.01, 0.1, 0.5])
-    ap.add_argument("--movements", type=int, default=1000, help="movements for eta >= 0.1 (x4 for eta < 0.1)")
+    ap.add_argument("--movements", type=int, default=1000, help="movements for eta >= 0.1 (x3 for eta < 0.1)")
     ap.add_argument("--rule", default="local", choices=["local", "gradient"])
     ap.add_argument("--plant", default="planar", choices=["planar", "urdf"])
     ap.add_argument("--seed", type=int, default=0)
@@ -43,7 +43,7 @@ def main(argv=None):
     print("-" * len(head))
     for m in args.dofs:
         for lr in args.rates:
-            total = args.movements * (4 if lr < 0.1 else 1)
+            total = args.movements * (3 if lr < 0.1 else 1)
             loop = planar_loop(m, args.trials, lr, args.seed, args.plant, args.rule)
             with Timer() as tm:
                 marks, curve = run_curve(loop, total)

@@ -38,9 +38,10 @@ def _read_text(path) -> str:
     return text
 
 
-# Tags that kinematics never needs; pytorch-kinematics chokes on some and warns about the rest.
-_STRIP = ("transmission", "gazebo", "ros2_control", "material", "visual", "collision", "inertial", "sensor",
-          "dynamics", "safety_controller", "calibration")
+# Kinematics needs links (names only) and joints with these children; everything else (transmission,
+# gazebo, ros2_control, material, visual, collision, inertial, contact, sensors, dynamics, ...) is
+# stripped: pytorch-kinematics chokes on some of it and prints "Unknown tag" for the rest.
+_JOINT_KEEP = ("origin", "axis", "limit", "mimic", "parent", "child")
 
 
 def kinematic_urdf(text: str) -> str:
@@ -53,14 +54,16 @@ def kinematic_urdf(text: str) -> str:
         raise UrdfError(f"malformed URDF (XML error: {e})") from None
     if root.tag != "robot":
         raise UrdfError(f"not a URDF: root element is <{root.tag}>, expected <robot>")
-    for el in list(root.iter()):
-        if not isinstance(el.tag, str):
-            continue
-        if el.tag in _STRIP and el.getparent() is not None:
-            el.getparent().remove(el)
     for el in list(root):
-        if isinstance(el.tag, str) and el.tag not in ("link", "joint"):
-            root.remove(el)
+        if not isinstance(el.tag, str) or el.tag not in ("link", "joint"):
+            root.remove(el)              # transmission, gazebo, ros2_control, material, comments, ...
+        elif el.tag == "link":
+            for child in list(el):       # visual, collision, inertial, contact, sensors: never needed
+                el.remove(child)
+        else:
+            for child in list(el):
+                if not isinstance(child.tag, str) or child.tag not in _JOINT_KEEP:
+                    el.remove(child)     # dynamics, safety_controller, calibration, hardware, ...
     return etree.tostring(root, encoding="unicode")
 
 
@@ -90,7 +93,17 @@ def branch(robot, ee_link: str, source: str = "URDF"):
         if j.child in parent_joint:
             raise UrdfError(f"link {j.child!r} has two parent joints in {source}")
         parent_joint[j.child] = j
+    unknown = sorted({n for j in robot.robot.joints for n in (j.parent, j.child) if n not in set(links)})
+    if unknown:
+        raise UrdfError(f"{source}: joints refer to undefined links: {', '.join(unknown)}")
     roots = [l for l in links if l not in parent_joint]
+    for start in links:                       # every link must lead to a root: otherwise a cycle
+        link, seen = start, set()
+        while link in parent_joint:
+            if link in seen:
+                raise UrdfError(f"{source} has a kinematic cycle through link {link!r}")
+            seen.add(link)
+            link = parent_joint[link].parent
     if len(roots) != 1:
         raise UrdfError(f"{source} must have exactly one root link, found {len(roots)}: {roots}")
     chain, link, seen = [], ee_link, set()
@@ -155,11 +168,16 @@ class UrdfPlant(Plant):
     """Effector position of `ee_link` (coordinates `coords`, a subset of "xyz") as a function of `joints`."""
 
     def __init__(self, urdf, ee_link: str, coords: str = "xyz", joints=None, home=None, lower=None, upper=None,
-                 backend: str = "fused", dtype=torch.float32):
-        self.source = str(urdf)
-        text = _read_text(urdf) if not str(urdf).lstrip().startswith("<") else str(urdf)
-        if text is urdf:
-            self.source = "<string>"
+                 backend: str = "fused", normalize: bool = False, dtype=torch.float32):
+        if isinstance(urdf, str) and urdf.lstrip().startswith("<"):
+            text, self.source = urdf, "<string>"
+        else:
+            if not Path(urdf).is_file():
+                from .robots import resolve_urdf   # a shipped robot's short name ("ur5", "panda", ...)
+
+                urdf = resolve_urdf(urdf)
+            self.source = str(urdf)
+            text = _read_text(urdf)
         kin = kinematic_urdf(text)
         robot = load_robot(kin, self.source)
         chain = branch(robot, ee_link, self.source)
@@ -189,12 +207,40 @@ class UrdfPlant(Plant):
                 lo.append(-math.inf); hi.append(math.inf)
             else:
                 lo.append(float(lim.lower)); hi.append(float(lim.upper))
-        lo = lo if lower is None else lower
-        hi = hi if upper is None else upper
+        lo = lo if lower is None else [float(v) for v in lower]
+        hi = hi if upper is None else [float(v) for v in upper]
+        if len(lo) != len(joints) or len(hi) != len(joints):
+            raise UrdfError(f"lower/upper need one value per action joint ({len(joints)}), got {len(lo)} and {len(hi)}")
+        if any(not a < b for a, b in zip(lo, hi)):
+            bad = [n for n, a, b in zip(joints, lo, hi) if not a < b]
+            raise UrdfError(f"joint limits must have lower < upper; not so for {', '.join(bad)}")
         if home is None:
             home = [0.0 if not (math.isfinite(a) and math.isfinite(b)) else min(max(0.0, a), b) for a, b in zip(lo, hi)]
+        home = [float(v) for v in home]
+        if len(home) != len(joints):
+            raise UrdfError(f"home posture has {len(home)} values, the plant has {len(joints)} action joints: "
+                            f"{', '.join(joints)}")
+        out = [f"{n}={h:.4g} not in [{a:.4g}, {b:.4g}]" for n, h, a, b in zip(joints, home, lo, hi) if not a <= h <= b]
+        if out:
+            raise UrdfError(f"home posture outside the joint limits: {'; '.join(out)}")
+        # Thesis Sec. 5.4.3: actions normalised to [-1, 1] by the joint limits, q = centre + half * a.
+        # Folded into the joint selection matrix below, so it costs nothing per call.
+        self.normalize = bool(normalize)
+        self.joint_lower, self.joint_upper, self.joint_home = list(lo), list(hi), list(home)
+        if self.normalize:
+            inf = [n for n, a, b in zip(joints, lo, hi) if not (math.isfinite(a) and math.isfinite(b))]
+            if inf:
+                raise UrdfError(f"normalize needs finite limits; give lower/upper for {', '.join(inf)}")
+            centre = [(a + b) / 2 for a, b in zip(lo, hi)]
+            half = [(b - a) / 2 for a, b in zip(lo, hi)]
+            home = [(h - c) / r for h, c, r in zip(home, centre, half)]
+            lo, hi = [-1.0] * len(joints), [1.0] * len(joints)
+        else:
+            centre, half = [0.0] * len(joints), [1.0] * len(joints)
         super().__init__(len(joints), len(coords), home, lo, hi, dtype)
         self.ee_link, self.coords, self.joints, self.backend = ee_link, coords, joints, backend
+        self.register_buffer("_centre", torch.tensor(centre, dtype=dtype))
+        self.register_buffer("_half", torch.tensor(half, dtype=dtype))
         self.text_hash = __import__("hashlib").sha256(text.encode()).hexdigest()
         self._coord_idx = [AXES.index(c) for c in coords]
 
@@ -229,6 +275,8 @@ class UrdfPlant(Plant):
         c = torch.as_tensor(c[:, :, :3, :], dtype=dtype).permute(0, 2, 3, 1)[..., None]  # (4, 3, 4, J', 1)
         sel = torch.cat((sel, torch.zeros(len(joints), jp - nj, dtype=dtype)), 1)
         offset = torch.cat((offset, torch.zeros(jp - nj, dtype=dtype)))
+        offset = offset + self._centre @ sel          # normalised actions: theta = (centre + half a) sel + offset
+        sel = self._half[:, None] * sel
         self.register_buffer("_sel", sel)            # joint values on the branch = q @ sel + offset
         self.register_buffer("_offset", offset)
         for i in range(4):
@@ -255,6 +303,21 @@ class UrdfPlant(Plant):
         """Values of the moving joints on the effector's branch, (..., J)."""
         return q @ self._sel + self._offset
 
+    @property
+    def off_branch(self) -> list[int]:
+        """Indices of the actions whose joints are off the effector's branch: real actions that change
+        nothing (thesis Sec. 5.4.3), e.g. a humanoid's other arm and head when reaching with one hand."""
+        on = set(self._branch_names)
+        return [i for i, j in enumerate(self.joints) if j not in on]
+
+    def to_joint(self, q: torch.Tensor) -> torch.Tensor:
+        """Actions -> joint values in URDF units (radians, metres); the identity unless normalize."""
+        return self._centre + self._half * q if self.normalize else q
+
+    def from_joint(self, theta: torch.Tensor) -> torch.Tensor:
+        """Joint values in URDF units -> actions."""
+        return (theta - self._centre) / self._half if self.normalize else theta
+
     def forward(self, q: torch.Tensor) -> torch.Tensor:
         if self.backend == "pk":
             return self._forward_pk(q)
@@ -278,4 +341,5 @@ class UrdfPlant(Plant):
     def describe(self) -> dict:
         return {"type": "urdf", "urdf": self.source if self.source != "<string>" else None,
                 "sha256": self.text_hash, "ee": self.ee_link, "coords": self.coords, "joints": self.joints,
-                "home": self.home.tolist(), "backend": self.backend}
+                "home": self.joint_home, "lower": self.joint_lower, "upper": self.joint_upper,
+                "normalize": self.normalize, "backend": self.backend}
