@@ -64,10 +64,11 @@ def parse_args(argv=None):
 def config_from_args(args) -> dict:
     """The preset (or a bare URDF's config) with command-line overrides applied."""
     robot = Path(args.robot or DEFAULT_PRESET)
-    if robot.suffix == ".urdf":
+    if robot.suffix != ".toml":  # a URDF file or a shipped robot's short name (gbtorch.plants.robots)
         if not args.ee or not args.goals:
-            raise C.ConfigError("a bare URDF needs --ee LINK and --goals (file or lo:hi:num,...)")
-        plant = {"type": "urdf", "urdf": str(robot), "ee": args.ee, "coords": args.coords or "xyz"}
+            raise C.ConfigError("a bare URDF or robot name needs --ee LINK and --goals (file or lo:hi:num,...)")
+        key = "urdf" if robot.suffix == ".urdf" or robot.is_file() else "robot"
+        plant = {"type": "urdf", key: str(robot), "ee": args.ee, "coords": args.coords or "xyz"}
         if args.joints:
             plant["joints"] = args.joints.split(",")
         cfg = {"name": robot.stem, "plant": plant, "goals": {}, "learner": {"type": "llm"}, "babbling": {}}

@@ -37,14 +37,14 @@ def main(argv=None):
     ap.add_argument("--seconds", type=float, default=2.0)
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
-    print("# whole loop (Alg. 2, LLM, one learning step per sample), after 40 movements of warm-up learning")
+    print("# whole loop (Alg. 2, LLM, one learning step per sample), after 100 movements of warm-up (10 at B = 1000)")
     print(f"{'m':>3} {'B':>5} {'planar trial-samples/s':>23} {'URDF trial-samples/s':>21} {'URDF/planar':>11}")
     for m in args.dofs:
         for B in args.batches:
             out = []
             for kind in ("planar", "urdf"):
                 loop = planar_loop(m, B, kind=kind)
-                loop.run_movements(40 if B <= 100 else 4)
+                loop.run_movements(100 if B <= 100 else 10)
                 out.append(B * rate(loop.sample, args.seconds))
             print(f"{m:>3} {B:>5} {out[0]:23,.0f} {out[1]:21,.0f} {out[1] / out[0]:11.2f}", flush=True)
     print()

@@ -46,7 +46,7 @@ def test_insertion_keeps_value_and_jacobian():
     # the new unit sits at x with o = g(x) and W = d J (transposed storage)
     b = torch.arange(4)
     assert torch.equal(llm.prototypes[b, c0], x)
-    assert torch.allclose(llm.W[b, :, c0], 0.1 * j0) and torch.allclose(llm.o[b, :, c0], g0)
+    assert torch.allclose(llm.W[b, :, :, c0], 0.1 * j0) and torch.allclose(llm.o[b, :, c0], g0)
 
 
 def test_no_insertion_within_radius():
@@ -95,7 +95,7 @@ def test_local_rule_is_gradient_of_responsibility_weighted_local_error():
     llm.update(x, q, w, 0.3)
     z, a = ref._activations(x[:, None])
     z, a = z[:, 0].detach(), a[:, 0].detach()
-    local = torch.einsum("bkn,bmkn->bmk", z, ref.W) + ref.o
+    local = torch.einsum("bkn,bmnk->bmk", z, ref.W) + ref.o
     loss = (w[:, None] * a * ((q[:, :, None] - local) ** 2).sum(1)).sum()
     gw, go = torch.autograd.grad(loss, [ref.W, ref.o])
     assert torch.allclose(llm.W, ref.W - 0.3 * gw, atol=1e-14) and torch.allclose(llm.o, ref.o - 0.3 * go, atol=1e-14)

@@ -25,7 +25,7 @@ def test_trial_numbers_do_not_depend_on_batch_size():
     ms, mb = measures(small.plant, small.learner, small.goals), measures(big.plant, big.learner, big.goals)
     assert torch.equal(ms["dx"], mb["dx"][:3])
     K = int(small.learner.count.max())
-    assert torch.equal(small.learner.W[:, :, :K], big.learner.W[:3, :, :K])
+    assert torch.equal(small.learner.W[..., :K], big.learner.W[:3, ..., :K])
     # a single trial picked by id gives the same numbers as in the batch
     one = _loop(5, [5])
     one.run_movements(40)

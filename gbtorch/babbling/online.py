@@ -17,6 +17,7 @@ weights and learning are all in those coordinates; evaluation stays cartesian th
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import torch
@@ -141,7 +142,7 @@ class OnlineGoalBabbling:
         if observe is not None:
             x = observe(x)
         ok = None
-        if not bool(torch.isfinite(x.sum() + q.sum())):          # rare: find and skip the bad trials
+        if not math.isfinite((x.sum() + q.sum()).item()):       # rare: find and skip the bad trials
             ok = torch.isfinite(x).all(-1) & torch.isfinite(q).all(-1)
             self.skipped += int((~ok).sum())
             x = torch.where(ok.unsqueeze(-1), x, self.x_prev)

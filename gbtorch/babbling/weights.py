@@ -36,8 +36,7 @@ def goal_babbling_weight(dx_star: torch.Tensor, dx: torch.Tensor, dq: torch.Tens
     ns = dx_star.norm(dim=-1)
     nx = dx.norm(dim=-1)
     nq = dq.norm(dim=-1)
-    along = (dx_star * dx).sum(-1) / ns
+    along = (dx_star * dx).sum(-1) / ns                     # nx cos(angle); NaN where ns = 0, not used there
     use_dir = ns > 0 if goal_directed is None else (ns > 0) & goal_directed
-    num = nx + torch.where(use_dir, along.clamp(-nx, nx), nx)
-    w = 0.5 * num / nq
-    return torch.where((nq > 0) & torch.isfinite(w), w, torch.zeros_like(w))
+    w = (0.5 * torch.where(use_dir, nx + along, 2 * nx) / nq).clamp_min(0.0)   # clamp: rounding of cos < -1
+    return torch.where(nq > 0, w, 0.0).nan_to_num_(0.0, 0.0, 0.0)                # non-finite motion: 0

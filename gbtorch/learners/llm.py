@@ -15,7 +15,8 @@ targets at eta = 0.1 (m = 5: median D^X 0.028 m after 100 movements; m = 50: S50
 eta = 0.5 (m = 5: S50 44); "gradient" couples the units through the blended error and overshoots at
 high rates (m = 5, eta = 0.5: S50 65), though it is fine at eta = 0.1 (m = 50: S50 104, S90 377).
 
-Storage: W (B, m, K, n), o (B, m, K), prototypes (B, K, n); a = normalised responsibilities. Unused
+Storage: W (B, m, n, K), o (B, m, K), prototypes (B, K, n); a = normalised responsibilities. Units K are
+the innermost axis everywhere, so every elementwise op runs long inner loops. Unused
 slots hold a prototype at FAR (1e8 away), so their responsibility is exactly 0 without a mask. Every
 sum over units runs over the innermost, contiguous axes as an elementwise product and a reduction, so
 trial b's numbers are the same bits whatever B is (batched matmuls pick B-dependent kernels). Capacity
@@ -53,7 +54,7 @@ class LocallyLinearMap(Learner):
         self.register_buffer("x_home", x_home.clone())
         self.register_buffer("count", torch.ones(B, dtype=torch.long))
         self.register_buffer("prototypes", torch.full((B, K, in_dim), FAR, dtype=dtype))
-        self.W = nn.Parameter(torch.zeros(B, out_dim, K, in_dim, dtype=dtype))
+        self.W = nn.Parameter(torch.zeros(B, out_dim, in_dim, K, dtype=dtype))
         self.o = nn.Parameter(torch.zeros(B, out_dim, K, dtype=dtype))
         with torch.no_grad():
             self.prototypes[:, 0] = x_home
@@ -73,16 +74,23 @@ class LocallyLinearMap(Learner):
         z = (x.unsqueeze(2) - self.prototypes.unsqueeze(1)) / self.radius
         return z, torch.softmax(-(z * z).sum(-1), dim=-1)
 
-    def _predict(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+    def _predict(self, z: torch.Tensor, a: torch.Tensor, W=None, o=None) -> torch.Tensor:
         """sum_k a_k (W_k z_k + o_k); z (B, N, K, n), a (B, N, K) -> (B, N, m)."""
+        W = self.W if W is None else W
+        o = self.o if o is None else o
         B, N, K, n = z.shape
-        az = (a.unsqueeze(-1) * z).reshape(B, N, 1, K * n)
-        lin = (az * self.W.reshape(B, 1, self.out_dim, K * n)).sum(-1)
-        return lin + (a.unsqueeze(2) * self.o.unsqueeze(1)).sum(-1)
+        az = (a.unsqueeze(-1) * z).transpose(2, 3).reshape(B, N, 1, n * K)
+        lin = (az * W.reshape(B, 1, self.out_dim, n * K)).sum(-1)
+        return lin + (a.unsqueeze(2) * o.unsqueeze(1)).sum(-1)
 
-    def _local(self, z: torch.Tensor) -> torch.Tensor:
-        """Local model outputs g_k = W_k z_k + o_k for z (B, K, n) -> (B, m, K)."""
-        return (self.W * z.unsqueeze(1)).sum(-1) + self.o
+    def _local(self, z: torch.Tensor, W=None, o=None) -> torch.Tensor:
+        """Local model outputs g_k = W_k z_k + o_k for z (B, K, n) -> (B, m, K), summed coordinate by
+        coordinate (n is small; a reduction over a tiny innermost axis is slow)."""
+        W = self.W if W is None else W
+        h = self.o if o is None else o
+        for i in range(self.in_dim):
+            h = torch.addcmul(h, W[:, :, i], z[:, None, :, i])
+        return h
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         shape = x.shape
@@ -90,17 +98,17 @@ class LocallyLinearMap(Learner):
         z, a = self._activations(xf)
         return self._predict(z, a).reshape(*shape[:-1], self.out_dim)
 
-    def jacobian(self, x: torch.Tensor) -> torch.Tensor:
-        """dg/dx at x (B, n) as (B, m, n), analytically:
+    def jacobian(self, x: torch.Tensor, rows=None) -> torch.Tensor:
+        """dg/dx at x (B, n) as (B, m, n), analytically (only for trials `rows` if given, x then (len(rows), n)):
         J = sum_k a_k W_k / d - (2/d) sum_k a_k h_k (z_k - zbar)^T with h_k = W_k z_k + o_k."""
-        z, a = self._activations(x.unsqueeze(1))
-        z, a = z[:, 0], a[:, 0]                                            # (B, K, n), (B, K)
-        h = self._local(z)                                                 # (B, m, K)
+        W, o, P = (self.W, self.o, self.prototypes) if rows is None else (self.W[rows], self.o[rows], self.prototypes[rows])
+        z = (x.unsqueeze(1) - P) / self.radius                              # (B, K, n)
+        a = torch.softmax(-(z * z).sum(-1), dim=-1)                        # (B, K)
+        h = self._local(z, W, o)                                           # (B, m, K)
         zk = z.transpose(1, 2).contiguous()                                # (B, n, K)
         zbar = (a.unsqueeze(1) * zk).sum(-1, keepdim=True)                 # (B, n, 1)
         u = a.unsqueeze(1) * (zk - zbar)                                   # (B, n, K)
-        wk = self.W.transpose(2, 3).contiguous()                           # (B, m, n, K)
-        jac = (a[:, None, None, :] * wk).sum(-1) / self.radius
+        jac = (a[:, None, None, :] * W).sum(-1) / self.radius               # W is (B, m, n, K)
         return jac - (2 / self.radius) * (h.unsqueeze(2) * u.unsqueeze(1)).sum(-1)
 
     # -- learning -------------------------------------------------------------------------------
@@ -113,7 +121,7 @@ class LocallyLinearMap(Learner):
         B, m, n = self.trials, self.out_dim, self.in_dim
         with torch.no_grad():
             self.prototypes = torch.cat((self.prototypes, self.prototypes.new_full((B, pad, n), FAR)), 1)
-            self.W = nn.Parameter(torch.cat((self.W, self.W.new_zeros(B, m, pad, n)), 2))
+            self.W = nn.Parameter(torch.cat((self.W, self.W.new_zeros(B, m, n, pad)), 3))
             self.o = nn.Parameter(torch.cat((self.o, self.o.new_zeros(B, m, pad)), 2))
 
     def needs_unit(self, x: torch.Tensor) -> torch.Tensor:
@@ -134,14 +142,14 @@ class LocallyLinearMap(Learner):
             return
         self._seen = None
         idx = new.nonzero().squeeze(1)
-        g = self._predict(z, a)[:, 0]
-        jac = self.jacobian(x)
+        g = self._predict(z[idx], a[idx], self.W[idx], self.o[idx])[:, 0]
+        jac = self.jacobian(x[idx], idx)
         slot = self.count[idx]
         if int(slot.max()) + 1 > self.capacity:
             self._grow_capacity(int(slot.max()) + 1)
         self.prototypes[idx, slot] = x[idx]
-        self.o[idx, :, slot] = g[idx]
-        self.W[idx, :, slot] = self.radius * jac[idx]
+        self.o[idx, :, slot] = g
+        self.W[idx, :, :, slot] = self.radius * jac
         self.count[idx] += 1
 
     @torch.no_grad()
@@ -161,7 +169,7 @@ class LocallyLinearMap(Learner):
             sa = (2 * rate * w.unsqueeze(-1)) * a[:, 0]
         step = sa.unsqueeze(1) * e                                           # (B, m, K)
         self.o.add_(step)
-        self.W.add_(step.unsqueeze(-1) * z[:, 0].unsqueeze(1))
+        self.W.addcmul_(step.unsqueeze(2), z[:, 0].transpose(1, 2).unsqueeze(1))
 
     def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
         K = state_dict["prototypes"].shape[1]
