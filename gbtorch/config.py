@@ -6,7 +6,6 @@ names the key. Defaults are the thesis's ch. 6 values (OnlineParams cites them).
 from __future__ import annotations
 
 import copy
-import math
 from pathlib import Path
 
 import torch

@@ -1,6 +1,5 @@
 """The bad-input table (README "Bad input"): every row is a one-line error naming the problem (exit 2,
 no traceback) or a documented safe behaviour. One test per row."""
-import json
 import sys
 from pathlib import Path
 

@@ -1,5 +1,4 @@
 """BHA torus model (SPEC "BHA torus model", thesis Sec. 7.4.1) and its actuation hull."""
-import math
 
 import numpy as np
 import pytest

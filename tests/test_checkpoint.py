@@ -1,7 +1,6 @@
 """Checkpoints: contents, atomic writes, and exact resume (interrupted anywhere == uninterrupted)."""
 import hashlib
 import json
-import os
 import signal
 import subprocess
 import sys

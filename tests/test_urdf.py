@@ -1,6 +1,5 @@
 """URDF robustness: ROS tags, quiet console, continuous and mimic joints, trees with irrelevant joints,
 normalised actions, bad input (unknown link/joint, cycles, two roots, empty file), goal validation."""
-import io
 import math
 import warnings
 

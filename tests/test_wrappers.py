@@ -1,5 +1,4 @@
 """Non-stationary wrappers (thesis Sec. 7.4.2-7.4.3): schedules, clocks, and what each one changes."""
-import numpy as np
 import pytest
 import torch
 

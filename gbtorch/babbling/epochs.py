@@ -15,7 +15,6 @@ is exactly R (the thesis only requires |e_i| ≤ R on X*; a linear e_i peaks on 
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Callable
 

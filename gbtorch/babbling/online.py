@@ -24,7 +24,6 @@ import torch
 
 from ..learners.base import learner_step
 from ..rng import TrialRNG
-from .goals import lerp
 from .perturbation import LinearPerturbation
 from .weights import goal_babbling_weight
 

@@ -10,9 +10,8 @@ that change nothing (thesis Sec. 5.4.3). Mimic joints follow their master as the
 """
 from __future__ import annotations
 
+import hashlib
 import math
-import os
-import re
 from pathlib import Path
 
 import numpy as np
@@ -241,7 +240,7 @@ class UrdfPlant(Plant):
         self.ee_link, self.coords, self.joints, self.backend = ee_link, coords, joints, backend
         self.register_buffer("_centre", torch.tensor(centre, dtype=dtype))
         self.register_buffer("_half", torch.tensor(half, dtype=dtype))
-        self.text_hash = __import__("hashlib").sha256(text.encode()).hexdigest()
+        self.text_hash = hashlib.sha256(text.encode()).hexdigest()
         self._coord_idx = [AXES.index(c) for c in coords]
 
         def index_of(name):
