@@ -38,5 +38,6 @@ def goal_babbling_weight(dx_star: torch.Tensor, dx: torch.Tensor, dq: torch.Tens
     nq = dq.norm(dim=-1)
     along = (dx_star * dx).sum(-1) / ns                     # nx cos(angle); NaN where ns = 0, not used there
     use_dir = ns > 0 if goal_directed is None else (ns > 0) & goal_directed
-    w = (0.5 * torch.where(use_dir, nx + along, 2 * nx) / nq).clamp_min(0.0)   # clamp: rounding of cos < -1
-    return torch.where(nq > 0, w, 0.0).nan_to_num_(0.0, 0.0, 0.0)                # non-finite motion: 0
+    w = torch.where(use_dir, nx + along, nx + nx) / (nq + nq)
+    # clamp: rounding can put cos below -1; nan_to_num: zero or non-finite motion (x/0, 0/0, NaN) gives 0
+    return w.clamp_min_(0.0).nan_to_num_(0.0, 0.0, 0.0)
