@@ -86,3 +86,12 @@ def test_planar_home_is_thesis_posture():
     assert h[0] == pytest.approx(-math.pi / 3) and h[1:] == pytest.approx([math.pi / 6] * 4)
     x = PlanarArm(20, dtype=torch.float64).home_outcome()
     assert abs(float(x[1])) < 1e-12  # effector at zero height (Sec. 6.3.1)
+
+
+def test_fused_fk_of_a_trial_does_not_depend_on_batch_size():
+    plant = UrdfPlant(URDF / "planar_20.urdf", "tip", coords="xy")
+    q = torch.randn(64, 20, generator=torch.Generator().manual_seed(9))
+    full = plant(q)
+    for n in (1, 3, 17):
+        assert torch.equal(plant(q[:n]), full[:n])
+    assert torch.equal(plant(q[40:41]), full[40:41])

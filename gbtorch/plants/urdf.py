@@ -148,19 +148,13 @@ def fused_constants(chain, index_of: dict):
     return np.array(consts).reshape(-1, 3, 4, 4), revolute, src, pre
 
 
-def affine_tree_product(t: torch.Tensor) -> torch.Tensor:
-    """Ordered product T_1 ... T_J of affine transforms stored as (3, 4, J, *batch), J a power of two.
-
-    Structure-of-arrays layout (matrix entries first, batch last) turns every level of the pairwise
-    reduction into a few elementwise ops over all pairs and trials at once: no tiny batched matmuls,
-    and each trial's numbers are computed the same way whatever the batch size.
-    """
-    while t.shape[2] > 1:
-        a, b = t[:, :, 0::2], t[:, :, 1::2]
-        c = (a[:, :3, None] * b[None]).sum(1)          # R_a [R_b | t_b]
-        c[:, 3] += a[:, 3]                               # + t_a
-        t = c
-    return t[:, :, 0]
+def tree_product(t: torch.Tensor) -> torch.Tensor:
+    """Ordered product T_1 ... T_J of 4x4 transforms (N, J, 4, 4), J a power of two, by pairwise
+    reduction: log2 J batched matmuls. torch multiplies such small matrices with its plain per-matrix
+    loop, so each trial's result is the same bits whatever N is (tests/test_planar_urdf.py checks)."""
+    while t.shape[1] > 1:
+        t = t[:, 0::2] @ t[:, 1::2]
+    return t[:, 0]
 
 
 class UrdfPlant(Plant):
@@ -263,7 +257,7 @@ class UrdfPlant(Plant):
             if a >= 0:
                 sel[a, k] = mult
             offset[k] = off
-        # (3, 4, J', 1) constants, J' = next power of two, padded with identity joints (C0 = I, rest 0).
+        # (J', 4, 4) constants, J' = next power of two, padded with identity joints (C0 = I, rest 0).
         jp = 1 << max(0, (nj - 1).bit_length())
         c = np.zeros((4, jp, 4, 4))
         c[0, :, :, :] = np.eye(4)
@@ -271,7 +265,7 @@ class UrdfPlant(Plant):
             c[0, k] = consts[k, 0]
             c[1 if revolute[k] else 3, k] = consts[k, 1]
             c[2, k] = consts[k, 2] if revolute[k] else 0.0
-        c = torch.as_tensor(c[:, :, :3, :], dtype=dtype).permute(0, 2, 3, 1)[..., None]  # (4, 3, 4, J', 1)
+        c = torch.as_tensor(c, dtype=dtype)                                            # (4, J', 4, 4)
         sel = torch.cat((sel, torch.zeros(len(joints), jp - nj, dtype=dtype)), 1)
         offset = torch.cat((offset, torch.zeros(jp - nj, dtype=dtype)))
         offset = offset + self._centre @ sel          # normalised actions: theta = (centre + half a) sel + offset
@@ -282,7 +276,7 @@ class UrdfPlant(Plant):
             self.register_buffer(f"_c{i}", c[i].contiguous())
         self._has_prismatic = not all(revolute)
         self._nj = nj
-        self.register_buffer("_end_col", torch.as_tensor(end[:3, 3], dtype=dtype)[None, :, None])  # (1, 3, 1)
+        self.register_buffer("_end", torch.as_tensor(end[:, 3], dtype=dtype))  # effector point in the last frame
         self._kin_text = kin
         self._pk = None
         if backend not in ("fused", "pk"):
@@ -322,13 +316,12 @@ class UrdfPlant(Plant):
             return self._forward_pk(q)
         th = self.branch_values(q)                               # (..., J)
         batch = th.shape[:-1]
-        th = th.reshape(-1, th.shape[-1]).T                      # (J, N): batch last
-        t = self._c0 + torch.sin(th) * self._c1 + (1 - torch.cos(th)) * self._c2
+        th = th.reshape(-1, th.shape[-1], 1, 1)                  # (N, J, 1, 1)
+        t = self._c0 + torch.sin(th) * self._c1 + (1 - torch.cos(th)) * self._c2   # (N, J, 4, 4)
         if self._has_prismatic:
             t = t + th * self._c3
-        r = affine_tree_product(t)                               # (3, 4, N)
-        p = (r[:, :3] * self._end_col).sum(1) + r[:, 3]          # (3, N)
-        return p[self._coord_idx].T.reshape(*batch, len(self._coord_idx))
+        p = tree_product(t) @ self._end                          # (N, 4)
+        return p[:, self._coord_idx].reshape(*batch, len(self._coord_idx))
 
     def _forward_pk(self, q: torch.Tensor) -> torch.Tensor:
         th = self.branch_values(q)
