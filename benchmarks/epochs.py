@@ -21,10 +21,11 @@ THESIS_M = {2: "1-2 cm", 5: "~2 cm", 10: "~2 cm", 20: "~2 cm", 50: "~2 cm"}
 THESIS_2D = {3: "< 2 cm", 10: "< 2 cm (Fig. 5.6c)"}
 
 
-def run(task, trials, epochs, degree=3, radius=0.2, solver="gradient", seed=0):
+def run(task, trials, epochs, degree=3, radius=0.2, solver="gradient", seed=0, lstsq_rate=1.0):
     g = make_polynomial(task, trials, degree, seed=seed)
     t0 = time.time()
     out = epoch_goal_babbling(task.plant, g, task.goals, task.path, epochs, radius=radius, solver=solver,
+                              lstsq_rate=lstsq_rate,
                               seed=seed, eval_every=max(1, epochs // 10))
     return out, time.time() - t0
 
@@ -45,6 +46,7 @@ def main(argv=None):
     ap.add_argument("--epochs-2d", type=int, default=10000)
     ap.add_argument("--which", default="R,P,m,2d")
     ap.add_argument("--solver", default="gradient", choices=["gradient", "lstsq"])
+    ap.add_argument("--lstsq-rate", type=float, default=1.0, help="lstsq: step toward the epoch's exact fit")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1, help="torch threads (tiny ops: more threads only spin)")
     a = ap.parse_args(argv)
@@ -72,7 +74,7 @@ def main(argv=None):
     if "2d" in which:
         header(f"2D task, K=15, L=7, P=3, R=0.2, {a.epochs_2d} epochs")
         for m in (3, 10):
-            out, secs = run(planar_task(m), T, a.epochs_2d, solver=a.solver, seed=a.seed)
+            out, secs = run(planar_task(m), T, a.epochs_2d, solver=a.solver, seed=a.seed, lstsq_rate=a.lstsq_rate)
             curve = " ".join(f"{d.mean().item() * 100:.1f}" for d in out["DX"][:: max(1, len(out["DX"]) // 5)])
             row(f"m={m}", out["DX"][-1], THESIS_2D[m], secs)
             print(f"{'':<22} mean cm along the run: {curve}")

@@ -54,3 +54,21 @@ def test_motor_babbling_fails_where_goal_babbling_works():
     g = make_polynomial(task, 2, degree=3)
     out = motor_babbling(task.plant, g, task.goals, 20000)
     assert out["DX"].shape == (2,) and (out["DX"] > 0.1).all()
+
+
+def test_damped_least_squares_step_moves_part_of_the_way():
+    """solver='lstsq' with lstsq_rate r: W_new = W + r (W_exact - W), W_exact the epoch's weighted LS fit."""
+    from gbtorch.babbling.epochs import _regression_step
+    from gbtorch.learners.polynomial import Polynomial
+
+    g = torch.Generator().manual_seed(0)
+    x = torch.rand(2, 40, 2, generator=g, dtype=torch.float64)
+    q = torch.randn(2, 40, 3, generator=g, dtype=torch.float64)
+    w = torch.rand(2, 40, generator=g, dtype=torch.float64)
+    exact = Polynomial(2, 2, 3, degree=2, home=[0.1, 0.2, 0.3], dtype=torch.float64)
+    damped = Polynomial(2, 2, 3, degree=2, home=[0.1, 0.2, 0.3], dtype=torch.float64)
+    start = damped.weight.detach().clone()
+    _regression_step(exact, x, q, w, 0.2, 40, "lstsq", 1e-9, 1.0)
+    _regression_step(damped, x, q, w, 0.2, 40, "lstsq", 1e-9, 0.25)
+    assert torch.allclose(damped.weight, start + 0.25 * (exact.weight - start), atol=1e-12)
+    assert not torch.allclose(damped.weight, exact.weight)

@@ -115,9 +115,12 @@ def make_polynomial(task: Task, trials: int, degree: int = 3, seed: int = 0, rad
 
 def epoch_goal_babbling(plant: Plant, learner: nn.Module, goals: torch.Tensor, path: Callable, epochs: int, *,
                         variations: int = 20, radius=0.2, lr: float = 0.2, solver: str = "gradient",
-                        ridge: float = 1e-6, seed: int = 0, trial_ids=None, eval_every: int = 100) -> dict:
+                        ridge: float = 1e-6, lstsq_rate: float = 1.0, seed: int = 0, trial_ids=None,
+                        eval_every: int = 100) -> dict:
     """Run Algorithm 1 for `epochs` epochs; returns {"epoch": [...], "DX": (E, B), "samples_per_epoch"}.
 
+    solver "lstsq" moves W by `lstsq_rate` of the way to the epoch's exact weighted least-squares solution
+    (1.0: the exact fit; below 1 averages the epochs' random data, which removes the exact fit's jitter).
     radius R may be a float or a (B,) tensor (one exploration range per trial, e.g. a sweep in one batch).
     """
     if solver not in ("gradient", "lstsq"):
@@ -146,17 +149,22 @@ def epoch_goal_babbling(plant: Plant, learner: nn.Module, goals: torch.Tensor, p
         Q = torch.cat([qv[:, :, 1:].reshape(B, -1, m), q_home.expand(B, 1, m)], 1)
         Wt = torch.cat([w.reshape(B, -1), torch.full((B, 1), float(V), dtype=dtype)], 1)  # home ×V, weight 1 (5.10)
         samples = V * T
-        _regression_step(learner, X, Q, Wt, lr / 1.0, samples, solver, ridge)
+        _regression_step(learner, X, Q, Wt, lr, samples, solver, ridge, lstsq_rate)
         if ep % eval_every == 0 or ep == epochs:
             hist["epoch"].append(ep)
             hist["DX"].append(mean_deviation(plant, learner, goals))
     return {"epoch": hist["epoch"], "DX": torch.stack(hist["DX"]), "samples_per_epoch": samples}
 
 
-def _regression_step(g, X, Q, w, lr, N, solver, ridge):
-    """Reduce (5.11): exact WLS, or one gradient step with rate lr on 1/(2N) Σ w ||q − g(x)||²."""
+def _regression_step(g, X, Q, w, lr, N, solver, ridge, lstsq_rate=1.0):
+    """Reduce (5.11): a step of `lstsq_rate` toward the exact WLS fit, or one gradient step with rate lr on
+    1/(2N) Σ w ||q − g(x)||²."""
     if solver == "lstsq":
+        before = g.weight.detach().clone()
         g.fit_weighted_least_squares(X, Q, w, ridge=ridge)
+        if lstsq_rate != 1.0:
+            with torch.no_grad():
+                g.weight.copy_(before + lstsq_rate * (g.weight - before))
     elif isinstance(g, Polynomial):
         g.update(X, Q, w / (2 * N), lr)
     else:
