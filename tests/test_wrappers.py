@@ -68,16 +68,16 @@ def test_shrinking_box_schedule():
     w = ShrinkingRanges(Box(), actuators=(1, 2), fraction=0.3, start=100, end=200)
     width = lambda: (w.upper - w.lower).tolist()
     assert width() == pytest.approx([2, 2, 2, 2])
-    advance(w, 150)
-    assert width() == pytest.approx([2, 1.7, 1.7, 2])
-    assert w.lower[1].item() == pytest.approx(-0.85) and w.upper[2].item() == pytest.approx(0.85)
-    advance(w, 200)
+    advance(w, 150)  # halfway: each end has moved 0.15 of the width (2) inward
     assert width() == pytest.approx([2, 1.4, 1.4, 2])
+    assert w.lower[1].item() == pytest.approx(-0.7) and w.upper[2].item() == pytest.approx(0.7)
+    advance(w, 200)  # the end: each end 30% of the width inward, 40% of the width left
+    assert width() == pytest.approx([2, 0.8, 0.8, 2])
     q = torch.tensor([[5.0, 5.0, -5.0, 0.5]], dtype=F64)
-    assert torch.allclose(w.execute(q), torch.tensor([[1.0, 0.7, -0.7, 0.5]], dtype=F64))
+    assert torch.allclose(w.execute(q), torch.tensor([[1.0, 0.4, -0.4, 0.5]], dtype=F64))
     assert int(w.samples) == 200  # execute/forward read the clock, never advance it
     qs, _ = w.step(q)
-    assert torch.allclose(qs, torch.tensor([[1.0, 0.7, -0.7, 0.5]], dtype=F64)) and int(w.samples) == 201
+    assert torch.allclose(qs, torch.tensor([[1.0, 0.4, -0.4, 0.5]], dtype=F64)) and int(w.samples) == 201
     with pytest.raises(ValueError):
         ShrinkingRanges(Plant(4, 2, torch.zeros(4)), actuators=(0, 1))  # no finite limits, no hull
 
@@ -95,16 +95,16 @@ def test_shrinking_bha_hull():
     advance(w, 5)
     e5 = w.execute(q)
     span = lambda e, i: float(e[:, i].max() - e[:, i].min())
-    assert span(e5, 3) <= 0.85 * float(hi0[0] - lo0[0]) + 1e-12
+    assert span(e5, 3) <= 0.7 * float(hi0[0] - lo0[0]) + 1e-12
     advance(w, 10)
     e10 = w.execute(q)
-    assert span(e10, 3) <= 0.7 * float(hi0[0] - lo0[0]) + 1e-12
-    assert span(e10, 7) <= 0.7 * float(hi0[1] - lo0[1]) + 1e-12
+    assert span(e10, 3) <= 0.4 * float(hi0[0] - lo0[0]) + 1e-12
+    assert span(e10, 7) <= 0.4 * float(hi0[1] - lo0[1]) + 1e-12
     assert torch.allclose(w.upper - w.lower, (p.hulls[0].bounds()[1] - p.hulls[0].bounds()[0]).repeat(3)
-                          * torch.tensor([1, 1, 1, 0.7, 1, 1, 1, 0.7, 1], dtype=F64))
+                          * torch.tensor([1, 1, 1, 0.4, 1, 1, 1, 0.4, 1], dtype=F64))
     assert torch.equal(e10[:, :3], e0[:, :3])  # segment 1 untouched
     # the projection is the exact nearest point of the shrunk hull
-    scale = torch.tensor([0.7, 1.0, 1.0], dtype=F64)
+    scale = torch.tensor([0.4, 1.0, 1.0], dtype=F64)
     assert torch.allclose(e10[:, 3:6], p.hulls[1].project(q[:, 3:6], scale))
     assert int(w.samples) == 10 and int(p.samples) == 1
 

@@ -120,10 +120,13 @@ def _range_plant(plant: Plant):
 class ShrinkingRanges(PlantWrapper):
     """Narrow the given actuators' ranges linearly in time (Sec. 7.4.2: actuator 1 of segment 2, 2 of segment 3).
 
-    [choice] "both min and max narrowed by 30%": the range's width shrinks by `fraction` about its
-    centre, i.e. each end moves fraction/2 of the width inward. Box plants: the clamp box narrows.
-    Hull plants (BHA): the segment hull is scaled toward its bounding-box centre along those actuator
-    axes by 1 − fraction·ramp, and commands are projected exactly onto the scaled hull.
+    "Both the minimum and maximum values are narrowed by 30%" (Sec. 7.4.2): each end moves inward by
+    `fraction` of the original width, so the width shrinks to 1 − 2·fraction (0.4 at the end for 0.3).
+    Measured (benchmarks/bha.py, 3 trials): with this reading learning off ends at 2.37 cm mean (max
+    18 cm in one trial) vs 0.99 cm with learning on; the weaker reading (width −30% in total) barely
+    binds on the goal set (1.32 vs 1.15 cm). Box plants: the clamp box narrows. Hull plants (BHA): the
+    segment hull is scaled toward its bounding-box centre along those actuator axes by 1 − 2·fraction·ramp,
+    and commands are projected exactly onto the scaled hull.
     """
 
     def __init__(self, plant: Plant, actuators=(3, 7), fraction: float = 0.3, start: int = T_START, end: int = T_END):
@@ -131,8 +134,8 @@ class ShrinkingRanges(PlantWrapper):
         self.actuators = tuple(int(i) for i in actuators)
         if any(not 0 <= i < self.action_dim for i in self.actuators):
             raise ValueError(f"actuators {self.actuators} out of range for {self.action_dim} actions")
-        if not 0.0 <= fraction < 1.0:
-            raise ValueError(f"fraction must be in [0, 1), got {fraction}")
+        if not 0.0 <= fraction < 0.5:
+            raise ValueError(f"fraction (inward move of each end, of the width) must be in [0, 0.5), got {fraction}")
         self.fraction, self.start, self.end = float(fraction), int(start), int(end)
         self.__dict__["_hull_plant"] = _range_plant(plant)  # a plain reference, not a second submodule
         lo, hi = plant.lower[list(self.actuators)], plant.upper[list(self.actuators)]
@@ -142,9 +145,9 @@ class ShrinkingRanges(PlantWrapper):
 
     @property
     def scale(self) -> torch.Tensor:
-        """Per-actuator width factor (m,) at the current count: 1 − fraction·ramp on the chosen actuators."""
+        """Per-actuator width factor (m,) at the current count: 1 − 2·fraction·ramp on the chosen actuators."""
         s = torch.ones(self.action_dim, dtype=self.plant.home.dtype)
-        s[list(self.actuators)] = 1.0 - self.fraction * ramp(self.t, self.start, self.end)
+        s[list(self.actuators)] = 1.0 - 2.0 * self.fraction * ramp(self.t, self.start, self.end)
         return s
 
     def _bounds(self):
