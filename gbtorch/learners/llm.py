@@ -169,7 +169,8 @@ class LocallyLinearMap(Learner):
             sa = (2 * rate * w.unsqueeze(-1)) * a[:, 0]
         step = sa.unsqueeze(1) * e                                           # (B, m, K)
         self.o.add_(step)
-        self.W.addcmul_(step.unsqueeze(2), z[:, 0].transpose(1, 2).unsqueeze(1))
+        for i in range(self.in_dim):                                         # W_k += step_k z_k^T, by coordinate
+            self.W[:, :, i].addcmul_(step, z[:, 0, None, :, i])
 
     def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
         K = state_dict["prototypes"].shape[1]
