@@ -92,3 +92,16 @@ def test_bootstrap_speed_definition():
     assert bootstrap_speed([0, 10, 20, 30], dx, 0.5) == 10
     assert bootstrap_speed([0, 10, 20, 30], dx, 0.9) == 30
     assert bootstrap_speed([0, 10, 20, 30], dx[:3], 1.0) is None
+
+
+def test_diverged_learner_is_a_clear_error_not_silent_skipping():
+    import pytest
+
+    from gbtorch.babbling.online import LearnerDiverged
+
+    loop = _loop(3, 2)
+    loop.run_movements(1)
+    with torch.no_grad():
+        loop.learner.o[1] = float("nan")
+    with pytest.raises(LearnerDiverged, match=r"trial\(s\) \[1\].*lower the learning rate"):
+        loop.sample()

@@ -28,6 +28,10 @@ from .perturbation import LinearPerturbation
 from .weights import goal_babbling_weight
 
 
+class LearnerDiverged(ValueError):
+    """The inverse model itself produced NaN/inf actions (not the plant's sensors): learning has diverged."""
+
+
 @dataclass
 class OnlineParams:
     """Loop parameters; defaults are the thesis's ch. 6 values (Sec. 6.2-6.3)."""
@@ -142,6 +146,11 @@ class OnlineGoalBabbling:
             x = observe(x)
         ok = None
         if not math.isfinite((x.sum() + q.sum()).item()):       # rare: find and skip the bad trials
+            bad_cmd = ~torch.isfinite(q_cmd).all(-1)
+            if bool(bad_cmd.any()):
+                trials = [self.rng.trial_ids[i] for i in bad_cmd.nonzero().squeeze(1).tolist()]
+                raise LearnerDiverged(f"the learner produced non-finite actions for trial(s) {trials[:10]} at sample "
+                                      f"{self.t}: it diverged; lower the learning rate (now {self.params.lr})")
             ok = torch.isfinite(x).all(-1) & torch.isfinite(q).all(-1)
             self.skipped += int((~ok).sum())
             x = torch.where(ok.unsqueeze(-1), x, self.x_prev)
