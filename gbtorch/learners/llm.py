@@ -14,6 +14,10 @@ Measured on planar arms (20-30 trials, benchmarks/bootstrap.py --rule): "local" 
 targets at eta = 0.1 (m = 5: median D^X 0.028 m after 100 movements; m = 50: S50 77, S90 390) and at
 eta = 0.5 (m = 5: S50 44); "gradient" couples the units through the blended error and overshoots at
 high rates (m = 5, eta = 0.5: S50 65), though it is fine at eta = 0.1 (m = 50: S50 104, S90 377).
+The price of "local" is precision: it fits each unit to its own neighbourhood and blends them, which
+leaves a bias where neighbouring units disagree. Measured: planar 20 DOF flattens at ~4.5 mm (the
+gradient rule reached ~1.3 mm by 10^4 movements); UR5 after 3000 movements 0.66 cm vs 0.17 cm. Use
+rule="gradient" where final accuracy matters more than bootstrapping speed at high rates.
 
 Storage: W (B, m, n, K), o (B, m, K), prototypes (B, K, n); a = normalised responsibilities. Units K are
 the innermost axis everywhere, so every elementwise op runs long inner loops. Unused
