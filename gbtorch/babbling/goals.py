@@ -1,4 +1,4 @@
-"""Goal sets and paths (thesis 6.3, 6.7): grids, boxes, and linear interpolation between end-points."""
+"""Goal sets (thesis 6.3, Fig. 7.4): grids, boxes, the ch. 6 planar grid and the BHA goal grid."""
 from __future__ import annotations
 
 import itertools
@@ -33,11 +33,6 @@ def planar_grid_goals(dtype=torch.float32) -> torch.Tensor:
     """[SPEC choice] the ch. 6 goals: x in {0.10 .. 0.70} m, y in {-0.30 .. 0.30} m, 5x5 = 25 goals."""
     return grid_goals([0.10, 0.25, 0.40, 0.55, 0.70], [-0.30, -0.15, 0.0, 0.15, 0.30], dtype=dtype)
 
-
-def lerp(a: torch.Tensor, b: torch.Tensor, frac: torch.Tensor) -> torch.Tensor:
-    """(6.3) / (6.7): (1 - l/L) a + (l/L) b with frac = l/L of shape (B,); exactly b at l = L."""
-    f = frac.unsqueeze(-1)
-    return (1 - f) * a + f * b
 
 
 def bha_goal_grid(radii=(0.59, 0.61, 0.63), polar_deg=(4, 8, 12, 16, 20, 24, 28, 32),

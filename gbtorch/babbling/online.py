@@ -90,7 +90,6 @@ class OnlineGoalBabbling:
         self.q_home = home
         self.t = 0                                                      # samples so far
         self.skipped = 0                                                # non-finite samples
-        self.progress = torch.zeros(B, dtype=torch.long, device=device)   # l within the movement
         self.goal_directed = torch.ones(B, dtype=torch.bool, device=device)
         self.x_start = self.x_home.expand(B, n).clone()                 # x*_(e)
         self.q_start = home.expand(B, m).clone()                        # q_(e)
@@ -124,7 +123,6 @@ class OnlineGoalBabbling:
         if self._alg3:
             return self._sample_alg3()
         L = self.params.L
-        self.progress += 1
         frac = (self.t % L + 1) / L                       # lock-step: l / L is the same for every trial
         home = self._homeward                             # None: no trial homeward; True: all; else a mask
         xs = (1 - frac) * self.x_start + frac * self.x_end                            # (6.3)
@@ -184,7 +182,6 @@ class OnlineGoalBabbling:
         self.q_start = torch.where(gd.unsqueeze(-1), q, self.q_home.expand_as(q))
         self.goal_directed = ~go_home
         self.x_end = self._draw_goals(self.goal_directed, self.x_end)
-        self.progress.zero_()
 
     def run_movements(self, movements: int) -> None:
         """Advance every trial by `movements` movements (Algorithm 3: movements * L samples)."""
@@ -276,7 +273,7 @@ class OnlineGoalBabbling:
         self.movement_count += ended.long()
 
     # -- checkpoint state -------------------------------------------------------------------------
-    _STATE = ("progress", "goal_directed", "x_start", "q_start", "x_end", "x_prev", "q_prev", "xs_prev")
+    _STATE = ("goal_directed", "x_start", "q_start", "x_end", "x_prev", "q_prev", "xs_prev")
 
     _STATE3 = ("movement_count", "goal_directed", "target", "q_cmd", "x_end", "x_prev", "q_prev", "xs_prev")
 
