@@ -174,13 +174,6 @@ class StopSignals:
         return False
 
 
-def _goal_check(plant) -> dict:
-    """plant= for config.build_goals's reachability check, where this gbtorch's build_goals has one."""
-    import inspect
-
-    return {"plant": plant} if "plant" in inspect.signature(C.build_goals).parameters else {}
-
-
 def train(cfg: dict, out: Path, quiet: bool = False, *, resume=None, checkpoint_every: int | None = None,
           plots: bool = True, stop=None) -> dict:
     """Build everything from cfg (or continue `resume`, a checkpoint dict or path), run the loop with
@@ -197,7 +190,7 @@ def train(cfg: dict, out: Path, quiet: bool = False, *, resume=None, checkpoint_
             set_global_rng_state(r.checkpoint["rng"]["global"])
     else:
         plant = C.build_plant(cfg.get("plant", {}), dtype).to(device)
-        goals = C.build_goals(cfg.get("goals", {}), plant.outcome_dim, C.coords_of(plant), dtype, **_goal_check(plant))
+        goals = C.build_goals(cfg.get("goals", {}), plant.outcome_dim, C.coords_of(plant), dtype, plant=plant)
         goals = goals.to(device)
         learner = C.build_learner(cfg.get("learner", {}), run["trials"], plant, dtype).to(device)
         params = C.build_params(cfg.get("babbling", {}))

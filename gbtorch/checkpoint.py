@@ -244,9 +244,8 @@ def plant_from_description(desc: dict, dtype=torch.float32):
             text = Path(source).read_text(errors="replace")
             if hashlib.sha256(text.encode()).hexdigest() != desc.get("sha256"):
                 raise CheckpointError(f"URDF {source} changed since the checkpoint was written (sha256 differs)")
-        accepted = inspect.signature(UrdfPlant.__init__).parameters
         kw = {k: desc[k] for k in ("joints", "home", "lower", "upper", "backend", "normalize")
-              if k in accepted and desc.get(k) is not None}
+              if desc.get(k) is not None}
         plant = UrdfPlant(text, desc["ee"], coords=desc["coords"], dtype=dtype, **kw)
         plant.source = source or "<string>"
         return plant

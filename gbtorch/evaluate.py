@@ -8,11 +8,9 @@ import torch
 
 @torch.no_grad()
 def reach(plant, learner, goals: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Actions g(x*) and executed outcomes f(execute(g(x*))) for all goals (K, n) and trials: (B, K, m), (B, K, n)."""
-    B = learner.trials
-    q_cmd = learner(goals.unsqueeze(0).expand(B, *goals.shape))
-    q = plant.execute(q_cmd)
-    return q, plant(q)
+    """Executed actions execute(g(x*)) and outcomes for all goals (K, n) and trials: (B, K, m), (B, K, n)."""
+    _, q, x = feedforward_reach(plant, learner, goals)
+    return q, x
 
 
 @torch.no_grad()
@@ -59,15 +57,11 @@ def feedback_reach(plant, learner, goals: torch.Tensor, alpha: float = 0.02, ste
     only, so no wrapper clock moves. goals (K, n), or (B, K, n) one set per trial.
     Returns commands q* (B, K, m), executed q (B, K, m), outcomes x (B, K, n)."""
     target = _per_trial_goals(learner, goals)
-    shifted = target.clone()
-    q_cmd = learner(shifted)
-    q = plant.execute(q_cmd)
-    x = plant(q)
+    shifted = target
+    q_cmd, q, x = feedforward_reach(plant, learner, shifted)
     for _ in range(int(steps)):
         shifted = shifted + alpha * (target - x)
-        q_cmd = learner(shifted)
-        q = plant.execute(q_cmd)
-        x = plant(q)
+        q_cmd, q, x = feedforward_reach(plant, learner, shifted)
     return q_cmd, q, x
 
 

@@ -37,13 +37,11 @@ class Plant(nn.Module):
 
     @property
     def has_limits(self) -> bool:
-        """Whether any limit is finite (cached; call `limits_changed()` after editing lower/upper)."""
+        """Whether any limit is finite; computed once (limits are fixed when the plant is built), so the hot
+        path does not pay for it. Wrappers that change limits over time override execute instead."""
         if getattr(self, "_has_limits", None) is None:
             self._has_limits = bool(torch.isfinite(self.lower).any() or torch.isfinite(self.upper).any())
         return self._has_limits
-
-    def limits_changed(self) -> None:
-        self._has_limits = None
 
     def forward(self, q: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
         raise NotImplementedError
