@@ -34,7 +34,7 @@ from gbtorch.babbling.goals import bha_goal_grid  # noqa: E402
 from gbtorch.babbling.internal import InternalCoordinates, psi  # noqa: E402
 from gbtorch.babbling.online import OnlineGoalBabbling, OnlineParams  # noqa: E402
 from gbtorch.evaluate import (angular_radial_errors, failure_correlation, feedback_reach,  # noqa: E402
-                              feedforward_reach)
+                              feedforward_reach, repeatability)
 from gbtorch.learners.llm import LocallyLinearMap  # noqa: E402
 from gbtorch.plants.bha import BionicHandlingAssistant  # noqa: E402
 from gbtorch.plants.wrappers import Growth, SensorDrift, ShrinkingRanges  # noqa: E402
@@ -158,6 +158,26 @@ def check_goals(goals, dtype=torch.float64, iters=600):
     return res
 
 
+def feedback_sweep(plant, model, G, a):
+    """The failure correlation (7.4) without and with feedback for 1, 2 and 4 times the thesis' duration, on
+    the noiseless plant and with settling noise calibrated so that D^rep (Sec. 7.1.2, 20 random postures x
+    20 repeats) equals a.noise_floor (the real robot's 4.7 mm): is the remaining correlation a noise-floor effect?"""
+    postures = plant.sample_actions(20, torch.Generator().manual_seed(a.seed))
+    sigma = 1e-3
+    for _ in range(2):                      # D^rep is nearly proportional to sigma: two rescalings suffice
+        sigma *= a.noise_floor / repeatability(plant, postures, sigma, seed=a.seed)
+    out = {"sigma": sigma, "d_rep": repeatability(plant, postures, sigma, seed=a.seed), "rows": []}
+    for noise in (0.0, sigma):
+        for k in (0, 1, 2, 4):
+            steps = k * a.feedback_steps
+            qc, q, x = (feedback_reach(plant, model, G, alpha=a.alpha, steps=steps, noise=noise, seed=a.seed) if steps
+                        else feedforward_reach(plant, model, G, noise=noise, seed=a.seed))
+            e = (x - G).norm(dim=-1)
+            out["rows"].append({"noise": noise, "steps": steps, "mean": cm(e.mean()), "median": cm(e.median(-1).values.mean()),
+                                "max": cm(e.max()), "C": failure_correlation(G, x, qc, q).tolist()})
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--trials", type=int, default=3)
@@ -168,6 +188,8 @@ def main(argv=None):
     ap.add_argument("--dtype", default="float32", choices=["float32", "float64"])
     ap.add_argument("--alpha", type=float, default=0.02, help="feedback gain (Sec. 7.3.2)")
     ap.add_argument("--feedback-steps", type=int, default=75, help="15 s at 5 Hz")
+    ap.add_argument("--noise-floor", type=float, default=0.0047,
+                    help="D^rep [m] the settling noise is calibrated to (real BHA, Sec. 7.1.2: 0.0047)")
     ap.add_argument("--check-goals", action="store_true")
     ap.add_argument("--json", help="write all numbers here")
     ap.add_argument("--threads", type=int, default=1)
@@ -290,6 +312,8 @@ def main(argv=None):
                 "exec_fail_mm": [1000 * float(v) for v in (qc - q).norm(dim=-1)[sl].mean(-1)],
             }
     results["final"] = final
+    results["feedback_sweep"] = feedback_sweep(stat, select_trials(model, list(range(B)), dtype),
+                                               G[groups["stationary"]], a)
     results["movements_per_trial"] = loop.movement_count.tolist()
     results["units_per_trial"] = model.inner.count.tolist()
 
@@ -310,6 +334,14 @@ def main(argv=None):
         for b in range(B):
             print(f"| {k} | {b + 1} | {r['ff_mean'][b]:.2f} | {r['ff_median'][b]:.2f} | {r['ff_fcorr'][b]:.3f} | "
                   f"{r['fb_mean'][b]:.2f} | {r['fb_median'][b]:.2f} | {r['fb_fcorr'][b]:.3f} | {r['exec_fail_mm'][b]:.2f} |")
+    fs = results["feedback_sweep"]
+    print(f"\nStationary, failure correlation vs feedback duration and settling noise (sigma {1000 * fs['sigma']:.3f} mm "
+          f"per actuator gives D^rep {1000 * fs['d_rep']:.2f} mm; thesis' robot 4.7 mm): D^X [cm], C per trial")
+    print("| settling noise | control | mean | median | max | C per trial |\n|---|---|---:|---:|---:|---|")
+    for r in fs["rows"]:
+        ctl = "feedforward" if r["steps"] == 0 else f"feedback {r['steps']} steps"
+        print(f"| {1000 * r['noise']:.2f} mm | {ctl} | {r['mean']:.2f} | {r['median']:.2f} | {r['max']:.2f} | "
+              + " ".join(f"{c:.2f}" for c in r["C"]) + " |")
     print("\nNon-stationary from sample %d, learning on vs off: mean D^X [cm] (median) / fraction of goals > 10 cm / max [cm]:" % switch)
     print("| samples | " + " | ".join(f"{s} on | {s} off" for s in ("shrink", "drift", "growth (D/γ)")) + " |")
     print("|---:|" + "---:|" * 6)

@@ -22,6 +22,7 @@ import torch
 
 from . import config as C
 from .checkpoint import CheckpointError, load_checkpoint, restore
+from . import evaluate as E
 from .evaluate import quantiles
 
 QS = (0.1, 0.25, 0.5, 0.75, 0.9)
@@ -87,12 +88,7 @@ def evaluate_checkpoint(ckpt, goals: str | torch.Tensor | None = None, device: s
                      for gk, e in zip(g.tolist(), err.T.cpu())],
     }
     if feedback:
-        from . import evaluate as E
-
-        fb = getattr(E, "feedback_reach", None)
-        if fb is None:
-            raise C.ConfigError("--feedback needs gbtorch.evaluate.feedback_reach, which this gbtorch lacks")
-        _, _, xf = fb(plant, learner, g, alpha=alpha, steps=steps)
+        _, _, xf = E.feedback_reach(plant, learner, g, alpha=alpha, steps=steps)
         ef = (xf - g).norm(dim=-1)
         res["feedback"] = {"alpha": alpha, "steps": steps, "dx": {**_stats(ef.mean(-1)), "per_trial": ef.mean(-1).tolist()},
                            "errors": _stats(ef)}

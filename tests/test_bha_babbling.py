@@ -9,7 +9,8 @@ from torch import nn
 from gbtorch.babbling.goals import bha_goal_grid
 from gbtorch.babbling.internal import InternalCoordinates, psi, psi_inverse
 from gbtorch.babbling.online import OnlineGoalBabbling, OnlineParams
-from gbtorch.evaluate import angular_radial_errors, failure_correlation, feedback_reach, feedforward_reach, pearson
+from gbtorch.evaluate import (angular_radial_errors, failure_correlation, feedback_reach, feedforward_reach, pearson,
+                              repeatability)
 from gbtorch.learners.llm import LocallyLinearMap
 from gbtorch.plants.base import Plant
 from gbtorch.plants.bha import BionicHandlingAssistant
@@ -192,6 +193,36 @@ def test_feedback_reduces_error():
     _, _, xb = feedback_reach(plant, g, goals, alpha=0.2, steps=200)
     ef, eb = (xf - goals).norm(dim=-1), (xb - goals).norm(dim=-1)
     assert float(ef.mean()) > 0.05 and float(eb.mean()) < 0.02 * float(ef.mean())
+
+
+def test_repeatability_matches_the_chi_distribution():
+    """D^rep (Sec. 7.1.2) of x = q with settling noise sigma: E||x - mean_r x|| = sigma sqrt(1 - 1/R) E||z||, z ~ N(0, I_3)."""
+    plant = ClampedLinear(torch.eye(3, dtype=D64), [-1.0] * 3, [1.0] * 3)
+    postures = torch.rand(50, 3, generator=torch.Generator().manual_seed(0), dtype=D64) - 0.5
+    sigma, R = 0.01, 20
+    chi3 = math.sqrt(2) * math.gamma(2.0) / math.gamma(1.5)
+    d = repeatability(plant, postures, sigma, repeats=R, seed=4)
+    assert abs(d / (sigma * math.sqrt(1 - 1 / R) * chi3) - 1) < 0.05
+    assert abs(repeatability(plant, postures, 2 * sigma, repeats=R, seed=4) - 2 * d) < 1e-12   # linear plant
+    assert repeatability(plant, postures, 0.0) < 1e-15
+
+
+def test_settling_noise_moves_outcomes_not_the_failure():
+    M = torch.tensor([[1.0, 1.0, 1.0], [0.0, 1.0, 2.0]], dtype=D64)
+    plant = ClampedLinear(M, [-1.0, -1.0, -0.1], [1.0, 1.0, 0.1])
+    goals = torch.tensor([[0.5, 0.6], [0.2, -0.5], [-0.4, 0.3], [0.3, 0.9]], dtype=D64)
+    g3 = Linear(torch.linalg.pinv(M).expand(3, 3, 2).clone(), torch.zeros(3, 3, dtype=D64))
+    qc0, q0, x0 = feedforward_reach(plant, g3, goals)
+    qc, q, x = feedforward_reach(plant, g3, goals, noise=1e-3, seed=2)
+    assert torch.equal(qc, qc0) and torch.equal(q, q0)               # q* - q stays the execution failure
+    assert 1e-4 < float((x - x0).abs().mean()) < 1e-2
+    g2 = Linear(g3.G[:2].clone(), g3.c[:2].clone())                  # trial b's noise does not depend on B
+    assert torch.equal(feedforward_reach(plant, g2, goals, noise=1e-3, seed=2)[2], x[:2])
+    assert not torch.equal(feedforward_reach(plant, g3, goals, noise=1e-3, seed=3)[2], x)
+    # feedback settles at the noise floor: far above the noiseless residual, of the order of sigma
+    eb0 = (feedback_reach(plant, g3, goals, alpha=0.2, steps=400)[2] - goals).norm(dim=-1).mean()
+    eb = (feedback_reach(plant, g3, goals, alpha=0.2, steps=400, noise=1e-3, seed=2)[2] - goals).norm(dim=-1).mean()
+    assert float(eb0) < 1e-5 and 5e-4 < float(eb) < 1e-2
 
 
 def test_failure_correlation_matches_numpy():
