@@ -13,6 +13,7 @@ A resumed run gives bit-identical metrics and parameters to an uninterrupted one
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import json
 import os
@@ -107,8 +108,6 @@ def resume_config(ckpt: dict, args) -> dict:
         except (ValueError, FileNotFoundError) as e:
             raise C.ConfigError(f"{args.robot}: {e}") from None
         check_compatible(ckpt, plant=plant)
-    import copy
-
     cfg = copy.deepcopy(ckpt["config"])
     run = cfg.setdefault("run", {})
     for key, val in (("movements", args.movements), ("eval_every", args.eval_every), ("device", args.device)):

@@ -74,6 +74,11 @@ class TrialGroups(nn.Module):
         return torch.cat([o[0] for o in out]), torch.cat([o[1] for o in out])
 
 
+def _per_trial(key, value, trials):
+    """Whether an LLM state entry holds one slice per trial (home and x_home are shared)."""
+    return value.dim() > 0 and value.shape[0] == trials and key not in ("home", "x_home")
+
+
 def _cat_trials(learners):
     """One LLM holding the trials of several (same capacity): state tensors concatenated along the trial dim."""
     first = learners[0]
@@ -83,8 +88,7 @@ def _cat_trials(learners):
     states = [l.state_dict() for l in learners]
     merged = {}
     for k, v in states[0].items():
-        per_trial = v.dim() > 0 and v.shape[0] == first.trials and k not in ("home", "x_home")
-        merged[k] = torch.cat([st[k] for st in states]) if per_trial else v
+        merged[k] = torch.cat([st[k] for st in states]) if _per_trial(k, v, first.trials) else v
     out.load_state_dict(merged)
     return out
 
@@ -101,8 +105,7 @@ def select_trials(model, idx, dtype):
     inner = model.inner
     out = LocallyLinearMap(len(idx), 3, 9, inner.home, inner.x_home, radius=inner.radius, capacity=inner.capacity,
                            dtype=dtype)
-    state = {k: (v[idx].clone() if v.dim() > 0 and v.shape[0] == inner.trials and k not in ("home", "x_home") else v)
-             for k, v in inner.state_dict().items()}
+    state = {k: (v[idx].clone() if _per_trial(k, v, inner.trials) else v) for k, v in inner.state_dict().items()}
     out.load_state_dict(state)
     return InternalCoordinates(out)
 

@@ -366,7 +366,7 @@ def restore(ckpt, device=None, plant=None) -> Restored:
     except (TypeError, ValueError, KeyError):
         learner = None
     if learner is None:  # a learner whose config() does not name its constructor arguments
-        learner = C.build_learner(cfg.get("learner", {}), C.run_settings(cfg)["trials"], plant, dtype)
+        learner = C.build_learner(cfg.get("learner", {}), run["trials"], plant, dtype)
     if getattr(learner, "in_dim", plant.outcome_dim) != plant.outcome_dim or \
             getattr(learner, "out_dim", plant.action_dim) != plant.action_dim:
         raise CheckpointError(f"checkpoint's learner maps {learner.in_dim} -> {learner.out_dim}, but the plant "

@@ -111,10 +111,14 @@ class OnlineGoalBabbling:
         counts are `movement_count`), so schedules in movements mean samples everywhere."""
         return self.t // self.params.L
 
-    def _draw_goals(self, where: torch.Tensor, current=None) -> torch.Tensor:
-        u = self.rng.uniform("online/goal", self.t)
-        k = (u * self.goals.shape[0]).long().clamp_max(self.goals.shape[0] - 1)
-        new = self.goals[k]
+    def _draw_goals(self, where: torch.Tensor, current=None, goals=None, stream: str = "online/goal") -> torch.Tensor:
+        """A uniformly drawn goal per trial where `where` (else `current`); goals (K, n) or (B, K, n), default
+        the loop's. Alg. 3 draws from its internal-coordinate goals on its own stream."""
+        goals = self.goals if goals is None else goals
+        u = self.rng.uniform(stream, self.t)
+        K = goals.shape[-2]
+        k = (u * K).long().clamp_max(K - 1)
+        new = goals[k] if goals.dim() == 2 else goals[torch.arange(goals.shape[0], device=k.device), k]
         return new if current is None else torch.where(where.unsqueeze(-1), new, current)
 
     @torch.no_grad()
@@ -208,7 +212,6 @@ class OnlineGoalBabbling:
         dev = self.q_home.device
         self.goals_internal = self.to_internal(self.goals)
         self.movement_count = torch.zeros(B, dtype=torch.long, device=dev)
-        self.goal_directed = torch.ones(B, dtype=torch.bool, device=dev)
         psi_home = self.to_internal(self.x_home).expand(B, n)
         self.target = psi_home.clone()                                  # psi*_t, the last goal
         self.q_cmd = self.q_home.expand(B, m).clone()                  # q*_t, the last command
@@ -230,12 +233,7 @@ class OnlineGoalBabbling:
         self.goals_internal = self.to_internal(goals)
 
     def _draw_end(self, where: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
-        u = self.rng.uniform("online3/goal", self.t)
-        gi = self.goals_internal
-        K = gi.shape[-2]
-        k = (u * K).long().clamp_max(K - 1)
-        new = gi[k] if gi.dim() == 2 else gi[torch.arange(gi.shape[0], device=k.device), k]
-        return torch.where(where.unsqueeze(-1), new, current)
+        return self._draw_goals(where, current, self.goals_internal, "online3/goal")
 
     @staticmethod
     def _toward(a: torch.Tensor, b: torch.Tensor, step: float):

@@ -167,10 +167,9 @@ class LocallyLinearMap(Learner):
         rate = lr.reshape(-1, 1) if torch.is_tensor(lr) else lr
         if self.rule == "local":
             e = q.unsqueeze(-1) - self._local(z[:, 0])                      # (B, m, K)
-            sa = (2 * rate * w.unsqueeze(-1)) * a[:, 0]                      # (B, K)
         else:
             e = (q - self._predict(z, a)[:, 0]).unsqueeze(-1)                # (B, m, 1)
-            sa = (2 * rate * w.unsqueeze(-1)) * a[:, 0]
+        sa = (2 * rate * w.unsqueeze(-1)) * a[:, 0]                          # (B, K)
         step = sa.unsqueeze(1) * e                                           # (B, m, K)
         self.o.add_(step)
         for i in range(self.in_dim):                                         # W_k += step_k z_k^T, by coordinate
