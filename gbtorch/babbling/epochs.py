@@ -41,7 +41,7 @@ def linear_path(points: torch.Tensor, L: int) -> torch.Tensor:
     """(5.4): end-points (B, K, n) linked by L steps each -> (B, (K−1)L + 1, n), ends included."""
     frac = torch.arange(L, dtype=points.dtype) / L  # l/L for l = 0 .. L−1
     a, b = points[:, :-1, None], points[:, 1:, None]
-    seg = (1 - frac[:, None]) * a + frac[:, None] * b  # (B, K−1, L, n)
+    seg = torch.lerp(a, b, frac[:, None])  # (B, K−1, L, n); exact where a == b (a goal drawn twice: zero steps)
     B, n = points.shape[0], points.shape[-1]
     return torch.cat([seg.reshape(B, -1, n), points[:, -1:]], 1)
 

@@ -129,11 +129,13 @@ class OnlineGoalBabbling:
         L = self.params.L
         frac = (self.t % L + 1) / L                       # lock-step: l / L is the same for every trial
         home = self._homeward                             # None: no trial homeward; True: all; else a mask
-        xs = (1 - frac) * self.x_start + frac * self.x_end                            # (6.3)
+        # (6.3) as torch.lerp, exact at both ends: a goal drawn twice gives a zero intended step (w_dir = 1),
+        # not rounding noise whose direction would set w_dir at random
+        xs = torch.lerp(self.x_start, self.x_end, frac)
         if home is not True:
             q_cmd = self.learner(xs) + self.perturbation(xs)                          # (6.2)
         if home is not None:
-            q_back = (1 - frac) * self.q_start + frac * self.q_home                   # (6.7)
+            q_back = torch.lerp(self.q_start, self.q_home, frac)                      # (6.7)
             q_cmd = q_back if home is True else torch.where(home.unsqueeze(-1), q_back, q_cmd)
         q = self._execute_and_learn(self.learner, q_cmd, xs)
         if frac >= 1:                                     # every trial ends its movement now
