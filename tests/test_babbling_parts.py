@@ -39,18 +39,34 @@ def test_nan_motion_gives_zero_weight():
 
 
 def test_perturbation_stationary_variance():
-    rng = TrialRNG(0, 2000, dtype=torch.float64)
-    sigma, sd = 0.05, 0.02
-    p = LinearPerturbation(rng, 3, 2, sigma, sd)
-    v0 = p.ab.var().item()
-    for t in range(300):
+    """(6.9-6.11): entries stay N(0, sigma^2), one step adds norm * N(0, sigma_d^2), and the correlation of an
+    entry with itself 300 steps later is rho = norm^300, norm = sqrt(sigma^2 / (sigma^2 + sigma_d^2)); A and b
+    with their own amplitudes (Table 7.2). A step that does nothing, forgets the normalisation or mixes up the
+    amplitudes fails."""
+    B, m, n, T = 2000, 3, 2, 300
+    sa, sda, sb, sdb = 0.05, 0.005, 0.1, 0.007            # sigma_d / sigma = 0.1 for A, 0.07 for b
+    p = LinearPerturbation(TrialRNG(0, B, dtype=torch.float64), m, n, sa, sda, sb, sdb)
+    groups = {"A": (lambda ab: ab[..., :n], sa, sda), "b": (lambda ab: ab[..., n], sb, sdb)}
+    e0 = p.ab.clone()
+    p.step(0)
+    e1 = p.ab.clone()
+    for t in range(1, T):
         p.step(t)
-    v = p.ab.var().item()
-    # 2000 x 9 entries: the sample variance is within a few % of sigma^2 at start and after 300 steps
-    assert abs(v0 / sigma**2 - 1) < 0.05 and abs(v / sigma**2 - 1) < 0.05
-    # and the walk moved: correlation with the start well below 1 but above 0 (rho = norm^300)
-    rho = math.sqrt(sigma**2 / (sigma**2 + sd**2)) ** 300
-    assert rho < 0.99
+    for name, (part, s, sd) in groups.items():
+        norm = math.sqrt(s**2 / (s**2 + sd**2))
+        rho = norm**T                                       # A: 0.226, b: 0.482
+        a0, a1, aT = part(e0).flatten(), part(e1).flatten(), part(p.ab).flatten()
+        N = a0.numel()                                      # A: 12000 entries, b: 6000
+        # variance sigma^2 at the start and after T steps (sampling error ~ sqrt(2/N) ~ 1.3-1.8 %)
+        assert abs(a0.var().item() / s**2 - 1) < 0.06, name
+        assert abs(aT.var().item() / s**2 - 1) < 0.06, name
+        # one step: e_1 - norm e_0 = norm * N(0, sd^2)
+        inc = a1 - norm * a0
+        assert abs(inc.var().item() / (norm * sd) ** 2 - 1) < 0.06, name
+        assert abs(inc.mean().item()) < 4 * sd / math.sqrt(N), name
+        # the walk moved with the right memory: corr(e_0, e_T) = norm^T (standard error (1 - rho^2)/sqrt(N) < 0.013)
+        r = torch.corrcoef(torch.stack((a0, aT)))[0, 1].item()
+        assert abs(r - rho) < 0.05, (name, r, rho)
 
 
 def test_perturbation_walk_step_formula():
