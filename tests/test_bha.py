@@ -131,14 +131,38 @@ def test_describe_rebuilds():
 
 # ---------------------------------------------------------------- hull
 
+# Table 7.1 as written in SPEC.md ("before the experiments", segment 3; pressures p1/p2/p3 -> lengths), and the
+# three two-chamber corners worked by hand from the SPEC's superposition rule corner = p0 + Δi + Δj.
+SPEC_TABLE_7_1 = {
+    (0, 0, 0): (0.1825, 0.1873, 0.1834),
+    (0, 0, 1): (0.1727, 0.1782, 0.2513),
+    (0, 1, 0): (0.1748, 0.2681, 0.1749),
+    (1, 0, 0): (0.2545, 0.1757, 0.1760),
+    (1, 1, 1): (0.2476, 0.2647, 0.2338),
+}
+HAND_SUPERPOSED = {
+    (0, 1, 1): (0.1748 + 0.1727 - 0.1825, 0.2681 + 0.1782 - 0.1873, 0.1749 + 0.2513 - 0.1834),  # (0.1650, 0.2590, 0.2428)
+    (1, 0, 1): (0.2545 + 0.1727 - 0.1825, 0.1757 + 0.1782 - 0.1873, 0.1760 + 0.2513 - 0.1834),  # (0.2447, 0.1666, 0.2439)
+    (1, 1, 0): (0.2545 + 0.1748 - 0.1825, 0.1757 + 0.2681 - 0.1873, 0.1760 + 0.1749 - 0.1834),  # (0.2468, 0.2565, 0.1675)
+}
+
+
 def test_table71_corners():
+    """The module's corners against Table 7.1's numbers in SPEC.md (independent constants), order binary over
+    (p1, p2, p3); the same hull in all three segments of the plant."""
+    assert TABLE_7_1 == SPEC_TABLE_7_1
+    expect = {**SPEC_TABLE_7_1, **HAND_SUPERPOSED}
+    assert np.allclose([expect[(0, 1, 1)], expect[(1, 0, 1)], expect[(1, 1, 0)]],
+                       [(0.1650, 0.2590, 0.2428), (0.2447, 0.1666, 0.2439), (0.2468, 0.2565, 0.1675)], atol=1e-12)
     c = np.asarray(table71_corners())
-    p0 = np.asarray(TABLE_7_1[(0, 0, 0)])
     assert c.shape == (8, 3)
-    for bits, v in TABLE_7_1.items():
-        assert np.allclose(c[bits[0] * 4 + bits[1] * 2 + bits[2]], v)
-    d1, d2 = c[4] - p0, c[2] - p0
-    assert np.allclose(c[6], p0 + d1 + d2)
+    for code in range(8):
+        bits = ((code >> 2) & 1, (code >> 1) & 1, code & 1)
+        assert np.allclose(c[code], expect[bits], atol=1e-12), bits
+    plant = bha()
+    assert len(plant.corners) == 3
+    for seg in plant.corners:
+        assert np.allclose(np.asarray(seg), [expect[((k >> 2) & 1, (k >> 1) & 1, k & 1)] for k in range(8)], atol=1e-12)
 
 
 @pytest.fixture(scope="module")
