@@ -124,13 +124,21 @@ def test_other_shipped_robots_load_and_match_pk(capfd):
 
 
 def test_train_runs_a_preset(tmp_path):
+    """20 movements of the UR5 preset already cut D^X clearly, in every trial (measured: 0.192 -> 0.106 m, ratio 0.55)."""
+    import csv
     import json
 
     _preset("ur5")
     import train
 
-    rc = train.main([str(ROOT / "robots" / "ur5.toml"), "--trials", "2", "--movements", "4", "--eval-every", "2",
+    rc = train.main([str(ROOT / "robots" / "ur5.toml"), "--trials", "2", "--movements", "20", "--eval-every", "4",
                      "--out", str(tmp_path), "--quiet"])
     assert rc == 0
     s = json.loads((tmp_path / "summary.json").read_text())
-    assert s["movements"] == 4 and s["dx_final_median"] < s["dx0_median"] * 1.5
+    assert s["movements"] == 20 and s["samples"] == 20 * 25
+    assert s["dx_final_median"] < 0.7 * s["dx0_median"]
+    rows = list(csv.DictReader((tmp_path / "metrics.csv").open()))
+    assert [int(r["movement"]) for r in rows] == [0, 4, 8, 12, 16, 20]
+    dx0 = float(rows[0]["dx_median"])
+    assert float(rows[-1]["dx_q90"]) < 0.7 * dx0          # the worse trial too, not only the median
+    assert float(rows[-1]["dx_median"]) < min(float(r["dx_median"]) for r in rows[:-1])  # still falling at the end
