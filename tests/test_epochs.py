@@ -42,11 +42,15 @@ def test_epoch_trials_independent_of_batch():
 
 
 def test_epochs_accept_generic_module():
+    """A plain MLP (trained by autograd, weighted_sgd_step) bootstraps the 1D height task: D^X from 0.52 m to
+    below 15% of it in every trial within 150 epochs (measured 0.042 and 0.045 m)."""
     task = height_task(2)
     g = MLP(2, 1, 2, hidden=(8,), home=task.plant.home)
     d0 = mean_deviation(task.plant, g, task.goals)
+    assert torch.allclose(d0, torch.full((2,), 0.52), atol=0.01)   # g = q_home = 0: tip at height 0
     out = epoch_goal_babbling(task.plant, g, task.goals, task.path, 150, lr=1.0, eval_every=150)
-    assert (out["DX"][-1] < d0).all()
+    assert torch.equal(out["DX"][0], d0)
+    assert (out["DX"][-1] < 0.15 * d0).all(), out["DX"][-1]
 
 
 def test_motor_babbling_fails_where_goal_babbling_works():
