@@ -153,8 +153,31 @@ def test_bha_goals_and_psi_loop():
     loop = OnlineGoalBabbling(plant, model, goals, OnlineParams.bha(), seed=0)
     assert loop.g is inner
     assert torch.allclose(loop.goals_internal, psi(goals))
-    loop.run_samples(60)
-    # targets live in psi and advance by delta_psi = 0.01 toward a psi goal
+    assert torch.allclose(loop.target, psi(plant.home_outcome()).expand(2, 3))     # paths start at psi_home
+    # targets live in psi and advance by delta_psi = 0.01 toward a psi goal (7.1); only the landing step is shorter
+    dpsi, goals_psi = loop.params.delta_psi, psi(goals)
+    n_steps = n_land = 0
+    for _ in range(200):
+        before, end, gd, count = loop.target.clone(), loop.x_end.clone(), loop.goal_directed.clone(), loop.movement_count.clone()
+        loop.sample()
+        ended = loop.movement_count > count
+        for b in range(2):
+            step = loop.target[b] - before[b]
+            if not gd[b]:                                  # homeward: the goal target stays put
+                assert torch.equal(loop.target[b], before[b]) or ended[b]
+                continue
+            if ended[b]:                                   # lands exactly on the end-point, a psi goal
+                assert float(step.norm()) <= dpsi + 1e-12
+                assert torch.equal(loop.target[b], end[b])
+                assert float((goals_psi - end[b]).norm(dim=-1).min()) < 1e-12
+                n_land += 1
+            else:                                          # exactly delta_psi, straight toward the end-point
+                assert abs(float(step.norm()) - dpsi) < 1e-12
+                to_end = end[b] - before[b]
+                assert float(to_end.norm()) > dpsi
+                assert torch.allclose(step, dpsi * to_end / to_end.norm(), atol=1e-14)
+                n_steps += 1
+    assert n_steps > 150 and n_land >= 4
     assert torch.allclose(loop.x_prev, psi(plant(loop.q_prev)))
     assert bool((inner.count >= 1).all())
     assert model(goals.expand(2, 120, 3)).shape == (2, 120, 9)
