@@ -246,6 +246,20 @@ def test_settling_noise_moves_outcomes_not_the_failure():
     eb0 = (feedback_reach(plant, g3, goals, alpha=0.2, steps=400)[2] - goals).norm(dim=-1).mean()
     eb = (feedback_reach(plant, g3, goals, alpha=0.2, steps=400, noise=1e-3, seed=2)[2] - goals).norm(dim=-1).mean()
     assert float(eb0) < 1e-5 and 5e-4 < float(eb) < 1e-2
+    # the scale, quantitatively: x - x0 = M (sigma eps), eps ~ N(0, I_3), so over 3 trials x 500 goals its
+    # covariance is sigma^2 M M^T = sigma^2 [[3, 3], [3, 5]] (measured within 3 %; a 5x scale error is 25x here)
+    sigma = 1e-3
+    many = torch.rand(500, 2, generator=torch.Generator().manual_seed(0), dtype=D64) - 0.5
+    _, q0m, x0m = feedforward_reach(plant, g3, many)
+    _, qm, xm = feedforward_reach(plant, g3, many, noise=sigma, seed=2)
+    assert torch.equal(qm, q0m)
+    d = (xm - x0m).reshape(-1, 2)
+    expect = sigma**2 * (M @ M.T)
+    assert torch.allclose(torch.cov(d.T), expect, rtol=0.1), torch.cov(d.T) / sigma**2
+    assert float(d.mean(0).abs().max()) < 4 * math.sqrt(5 / d.shape[0]) * sigma
+    # feedback's residual is one settling error: E||M sigma eps|| = 2.38 sigma (a Monte-Carlo value for this M);
+    # measured over seeds 0-7: 1.7-3.3 sigma for the 12 reaches' mean
+    assert 0.5 * 2.38 * sigma < float(eb) < 2.0 * 2.38 * sigma
 
 
 def test_failure_correlation_matches_numpy():
