@@ -41,24 +41,29 @@ def test_same_seed_same_numbers_other_seed_differs():
 
 
 class FlakySensor(PlanarArm):
-    """A planar arm whose observation is NaN on every 7th call."""
+    """A planar arm whose observation is NaN on every 7th call of this instance (the counter is per instance,
+    so the test gives the same numbers however often it runs in one process)."""
 
-    calls = 0
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.calls = 0
 
     def step(self, q_cmd):
         q, x = super().step(q_cmd)
-        FlakySensor.calls += 1
-        if FlakySensor.calls % 7 == 0:
+        self.calls += 1
+        if self.calls % 7 == 0:
             x = torch.full_like(x, float("nan"))
         return q, x
 
 
 def test_nan_observations_are_skipped_and_counted():
-    loop = _loop(5, 2, plant=FlakySensor(5))
-    loop.run_movements(8)
-    assert loop.skipped == 2 * (8 * 25 // 7)
-    assert all(torch.isfinite(p).all() for p in loop.learner.parameters())
-    assert torch.isfinite(loop.learner.prototypes).all()
+    for _ in range(2):                                   # twice in one process: a fresh sensor starts at call 0
+        loop = _loop(5, 2, plant=FlakySensor(5))
+        loop.run_movements(8)
+        assert loop.plant.calls == 8 * 25
+        assert loop.skipped == 2 * (8 * 25 // 7)         # both trials at calls 7, 14, ..., 196
+        assert all(torch.isfinite(p).all() for p in loop.learner.parameters())
+        assert torch.isfinite(loop.learner.prototypes).all()
 
 
 def test_home_movements_return_to_home_posture():
