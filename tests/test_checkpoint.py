@@ -72,6 +72,44 @@ def test_contents(full):
     assert not [p for p in full.iterdir() if p.suffix == ".tmp"]  # atomic: no temp files left
 
 
+def test_failed_write_leaves_the_old_checkpoint(full, tmp_path, monkeypatch):
+    """Atomicity: a save that dies after writing part of the file (disk full) leaves the previous checkpoint
+    byte-for-byte unchanged and loadable, and no temp file behind."""
+    import shutil
+
+    from gbtorch import checkpoint as ckmod
+
+    path = tmp_path / "checkpoint.pt"
+    shutil.copy(full / "checkpoint.pt", path)
+    old = path.read_bytes()
+    r = restore(path)
+    r.loop.run_samples(30)                                  # a newer state that would overwrite the file
+    real_save = torch.save
+    written = []
+
+    def dies_halfway(obj, f, *a, **k):
+        real_save(obj, f, *a, **k)
+        size = Path(f).stat().st_size
+        with open(f, "r+b") as fh:                          # only the first part reached the disk
+            fh.truncate(size // 3)
+        written.append((Path(f), size // 3))
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(ckmod.torch, "save", dies_halfway)
+    with pytest.raises(OSError, match="No space left"):
+        ckmod.save_checkpoint(path, r.loop, r.checkpoint["config"])
+    monkeypatch.undo()
+    (target, part), = written
+    assert part > 1000 and target != path                    # a real part of the new file, in a temp file
+    assert path.read_bytes() == old                          # the old checkpoint is untouched ...
+    ck = load_checkpoint(path)                               # ... and loads
+    assert ck["samples"] == 200
+    assert [p.name for p in tmp_path.iterdir()] == ["checkpoint.pt"]   # the partial temp file is gone
+    # and the next successful save does replace it
+    ckmod.save_checkpoint(path, r.loop, r.checkpoint["config"])
+    assert load_checkpoint(path)["samples"] == 230
+
+
 @pytest.mark.parametrize("stop_at", [137, 100])  # mid-movement, and exactly on a movement/eval boundary
 def test_interrupt_anywhere_then_resume_is_bit_identical(full, tmp_path, stop_at):
     s = T.train(cfg_of(), tmp_path, quiet=True, plots=False, stop=lambda loop: loop.t >= stop_at)
