@@ -2,9 +2,7 @@
 import hashlib
 import json
 import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -143,29 +141,45 @@ def test_resume_extends_with_movements(full, tmp_path):
     assert (tmp_path / "a" / "metrics.csv").read_text() == (full / "metrics.csv").read_text()
 
 
-def test_sigterm_writes_checkpoint_and_resume_matches(tmp_path):
+def test_sigterm_writes_checkpoint_and_resume_matches(full, tmp_path, monkeypatch, capsys):
+    """A real SIGTERM, sent to this process as sample N = 137 begins (mid-movement 6): the run finishes that
+    sample, writes every output with exactly N samples, main() returns 130; resuming gives the uninterrupted run."""
+    import os
+
+    from gbtorch.babbling.online import OnlineGoalBabbling
+
+    N = 137
+    reached_fallback = []
+    # if train's handler were missing, the signal lands here instead of killing pytest
+    def fallback(*a):
+        reached_fallback.append(a)
+
+    old_handler = signal.signal(signal.SIGTERM, fallback)
+    real_sample = OnlineGoalBabbling.sample
+    sent = []
+
+    def sample(self):
+        if self.t == N - 1 and not sent:
+            sent.append(self.t)
+            os.kill(os.getpid(), signal.SIGTERM)        # delivered now: Python runs the handler before returning
+        real_sample(self)
+
+    monkeypatch.setattr(OnlineGoalBabbling, "sample", sample)
     out = tmp_path / "run"
-    cmd = [sys.executable, str(ROOT / "train.py"), "--trials", "2", "--movements", "100000", "--eval-every", "2",
-           "--quiet", "--no-plots", "--checkpoint-every", "1", "--out", str(out)]
-    p = subprocess.Popen(cmd, cwd=ROOT, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 40
-    while not (out / "checkpoint.pt").exists() and time.time() < deadline:
-        time.sleep(0.2)
-    time.sleep(0.3)
-    p.send_signal(signal.SIGTERM)
-    _, err = p.communicate(timeout=40)
-    assert p.returncode == 130, err
-    assert "resume with" not in err  # quiet
+    try:
+        rc = T.main([*ARGS, "--no-plots", "--checkpoint-every", "1", "--out", str(out)])
+    finally:
+        restored = signal.signal(signal.SIGTERM, old_handler)
+    assert rc == 130 and sent == [N - 1] and not reached_fallback
+    assert restored is fallback                             # train put the previous handler back
+    assert "resume with" not in capsys.readouterr().err     # quiet
     ck = load_checkpoint(out / "checkpoint.pt")
-    t = ck["samples"]
-    assert 0 < t < 100000 * 25
-    # continue 1 more movement past where it stopped, compare with a run that was never stopped
-    target = ck["movements"] + 1
-    ref = tmp_path / "ref"
-    cfg = dict(ck["config"], run={**ck["config"]["run"], "movements": target})
-    T.train(cfg, ref, quiet=True, plots=False)
-    T.train(cfg, out, quiet=True, plots=False, resume=ck)
-    same_outputs(ref, out)
+    assert ck["samples"] == N and ck["movements"] == N // 25 and ck["rng"]["t"] == N
+    s = json.loads((out / "summary.json").read_text())
+    assert s["interrupted"] and s["samples"] == N
+    monkeypatch.setattr(OnlineGoalBabbling, "sample", real_sample)
+    assert T.main(["--resume", str(out / "checkpoint.pt"), "--quiet", "--no-plots"]) == 0
+    same_outputs(full, out)
 
 
 def test_restore_rebuilds_from_file_alone(full, tmp_path):
