@@ -1,10 +1,13 @@
 """Epoch goal babbling (Alg. 1) and the motor babbling baseline on small planar tasks."""
+import pytest
 import torch
 
-from gbtorch.babbling.epochs import (draw_variations, epoch_goal_babbling, height_task, linear_path,
+from gbtorch.babbling.epochs import (draw_variations, epoch_goal_babbling, fixed_path, height_task, linear_path,
                                      make_polynomial, mean_deviation, planar_task)
 from gbtorch.babbling.motor import motor_babbling
 from gbtorch.learners.mlp import MLP
+from gbtorch.learners.polynomial import Polynomial
+from gbtorch.plants.base import Plant
 from gbtorch.rng import TrialRNG
 
 
@@ -51,6 +54,56 @@ def test_epochs_accept_generic_module():
     out = epoch_goal_babbling(task.plant, g, task.goals, task.path, 150, lr=1.0, eval_every=150)
     assert torch.equal(out["DX"][0], d0)
     assert (out["DX"][-1] < 0.15 * d0).all(), out["DX"][-1]
+
+
+class StillPlant(Plant):
+    """The outcome never moves (x = 0.5 for every q): every babbled example gets w_eff = 0, so the home example
+    (x_home, q_home) = (0.5, (0.4, -0.2)) is the only one that teaches anything."""
+
+    def __init__(self):
+        super().__init__(2, 1, [0.4, -0.2], dtype=torch.float64)
+
+    def forward(self, q):
+        return torch.zeros_like(q[..., :1]) + 0.5
+
+
+class Affine1D(torch.nn.Module):
+    """g(x) = G x + c per trial (a generic module: the epoch loop trains it by autograd)."""
+
+    def __init__(self, trials, m):
+        super().__init__()
+        self.G = torch.nn.Parameter(torch.zeros(trials, m, 1, dtype=torch.float64))
+        self.c = torch.nn.Parameter(torch.zeros(trials, m, dtype=torch.float64))
+        self.trials = trials
+
+    def forward(self, x):
+        return torch.einsum("bmn,b...n->b...m", self.G, x) + self.c.reshape(self.trials, *([1] * (x.dim() - 2)), -1)
+
+
+@pytest.mark.parametrize("kind", ["polynomial", "generic"])
+@pytest.mark.parametrize("V", [3, 7])
+def test_epoch_home_example_weight_one_per_variation(kind, V):
+    """(5.10) / Alg. 1: the home example (x_home, q_home) with weight 1 in each of the V variations' sets. With g = 0
+    and all other weights 0, one step of rate lr on 1/(2N) sum w ||q - g(x)||^2, N = V T, gives by hand
+    Delta g = lr (V / N) phi(x_home) q_home^T = (lr / T) (1, x_home) q_home^T, whatever V is:
+    constant term (0.2/5) (0.4, -0.2) = (0.016, -0.008), slope 0.5 of that = (0.008, -0.004)."""
+    plant = StillPlant()
+    path = fixed_path(-1.0, 1.0, 4)                              # T = 5 samples per variation
+    g = Polynomial(2, 1, 2, degree=1, dtype=torch.float64) if kind == "polynomial" else Affine1D(2, 2)
+    out = epoch_goal_babbling(plant, g, torch.tensor([[-1.0], [1.0]]), path, 1, variations=V, lr=0.2, eval_every=1)
+    assert out["samples_per_epoch"] == V * 5
+    const = torch.tensor([0.016, -0.008], dtype=torch.float64)
+    slope = torch.tensor([0.008, -0.004], dtype=torch.float64)
+    if kind == "polynomial":
+        got_const, got_slope = g.weight[:, 0].detach(), g.weight[:, 1].detach()
+    else:
+        got_const, got_slope = g.c.detach(), g.G[..., 0].detach()
+    assert torch.allclose(got_const, const.expand(2, 2), atol=1e-15), got_const
+    assert torch.allclose(got_slope, slope.expand(2, 2), atol=1e-15), got_slope
+    # a second epoch steps on the remaining home error q_home - g(x_home) = (1 - 0.04 * 1.25) q_home = 0.95 q_home
+    epoch_goal_babbling(plant, g, torch.tensor([[-1.0], [1.0]]), path, 1, variations=V, lr=0.2, eval_every=1, seed=1)
+    x_home = torch.tensor([[[0.5]]], dtype=torch.float64).expand(2, 1, 1)
+    assert torch.allclose(g(x_home)[:, 0], (1.25 * 0.04 * (1 + 0.95)) * plant.home.expand(2, 2), atol=1e-14)
 
 
 def test_motor_babbling_fails_where_goal_babbling_works():
