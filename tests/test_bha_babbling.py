@@ -131,6 +131,45 @@ def test_trials_independent_and_resume():
     assert torch.equal(b.learner.W, c.learner.W) and torch.equal(b.x_end, c.x_end)
 
 
+def test_alg3_learns_planar():
+    """Algorithm 3 bootstraps: planar 3 DOF on the 5x5 grid, delta_psi 2 cm, delta_q 0.03 rad, 1000 samples
+    (about 35 movements a trial): D^X falls from 0.365 m to under 20% in the median trial and under 35% in
+    every trial (measured 0.025-0.090 m, median 0.034 m)."""
+    from gbtorch.babbling.goals import planar_grid_goals
+    from gbtorch.babbling.perturbation import planar_sigma
+    from gbtorch.evaluate import measures
+
+    plant = PlanarArm(3, dtype=D64)
+    goals = planar_grid_goals(D64)
+    s = planar_sigma(3)
+    llm = LocallyLinearMap(4, 2, 3, plant.home, plant.home_outcome(), dtype=D64)
+    loop = OnlineGoalBabbling(plant, llm, goals, OnlineParams(delta_psi=0.02, delta_q=0.03, sigma=s,
+                                                                 sigma_delta=0.1 * s, lr=0.1), seed=0)
+    assert loop._alg3
+    d0 = measures(plant, llm, goals)["dx"]
+    assert torch.allclose(d0, torch.full((4,), 0.3647, dtype=D64), atol=1e-3)
+    loop.run_samples(1000)
+    d = measures(plant, llm, goals)["dx"]
+    assert float(d.median()) < 0.2 * float(d0.median()) and bool((d < 0.35 * d0).all()), d
+    assert int(loop.movement_count.min()) >= 20
+
+
+def test_alg3_learns_bha_table72():
+    """Algorithm 3 with Table 7.2's parameters (OnlineParams.bha()) on the BHA in psi coordinates: 500 samples
+    halve D^X already (0.215 m -> 0.107 and 0.086 m measured; the bound is 60%)."""
+    from gbtorch.evaluate import measures
+
+    goals = bha_goal_grid(dtype=D64)
+    plant = BionicHandlingAssistant(dtype=D64)
+    model = InternalCoordinates(LocallyLinearMap(2, 3, 9, plant.home, psi(plant.home_outcome()), dtype=D64))
+    loop = OnlineGoalBabbling(plant, model, goals, OnlineParams.bha(), seed=0)
+    d0 = measures(plant, model, goals)["dx"]
+    assert torch.allclose(d0, torch.full((2,), 0.2146, dtype=D64), atol=1e-3)
+    loop.run_samples(500)
+    d = measures(plant, model, goals)["dx"]
+    assert bool((d < 0.6 * d0).all()), d
+
+
 def test_psi_roundtrip_and_values():
     x = torch.tensor([[0.1, -0.2, 0.6], [0.0, 0.0, 0.675], [0.3, 0.1, -0.2]], dtype=D64)
     p = psi(x)
