@@ -68,7 +68,15 @@ def test_dx_and_dhome_hand_worked():
     home0 = (PI * math.sqrt(1 / 9 + 4 / 9) + PI * math.sqrt(25 / 36 + 16 / 36)) / 2     # (pi sqrt5/3 + pi sqrt41/6)/2
     home1 = PI * math.sqrt(25 / 36 + 49 / 36)                                          # pi sqrt74/6
     assert torch.allclose(m["home"][:2], torch.tensor([home0, home1], dtype=D64), atol=1e-14)
-    # (trial 2's command lies outside the limits; measures() takes the executed posture, see the report)
+    # (trial 2's command lies outside the limits: see test_dhome_is_of_the_command_not_the_executed_posture)
+
+
+@pytest.mark.xfail(strict=True, reason="measures() computes D^home from the executed (clamped) posture; (6.12) and "
+                   "SPEC define it on g(x*), the command. Equal on unlimited arms (ch. 6), not on limited or hull plants")
+def test_dhome_is_of_the_command_not_the_executed_posture():
+    plant, g = hand_case()
+    # trial 2 commands (pi, 0) for both goals: ||(pi, 0) - (-pi/3, 2pi/3)|| = pi sqrt(16/9 + 4/9) = pi sqrt20 / 3
+    assert math.isclose(float(measures(plant, g, GOALS)["home"][2]), PI * math.sqrt(20) / 3, rel_tol=1e-12)
 
 
 def test_dx_unreachable_goal_is_inf_not_nan():
