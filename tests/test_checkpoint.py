@@ -150,9 +150,9 @@ def test_sigterm_writes_checkpoint_and_resume_matches(full, tmp_path, monkeypatc
 
     N = 137
     reached_fallback = []
-    # if train's handler were missing, the signal lands here instead of killing pytest
-    def fallback(*a):
-        reached_fallback.append(a)
+
+    def fallback(*a):                                   # if train's handler were missing, the signal lands here
+        reached_fallback.append(a)                      # instead of killing pytest
 
     old_handler = signal.signal(signal.SIGTERM, fallback)
     real_sample = OnlineGoalBabbling.sample
