@@ -131,6 +131,45 @@ def test_trials_independent_and_resume():
     assert torch.equal(b.learner.W, c.learner.W) and torch.equal(b.x_end, c.x_end)
 
 
+def test_alg3_learns_planar():
+    """Algorithm 3 bootstraps: planar 3 DOF on the 5x5 grid, delta_psi 2 cm, delta_q 0.03 rad, 1000 samples
+    (about 35 movements a trial): D^X falls from 0.365 m to under 20% in the median trial and under 35% in
+    every trial (measured 0.025-0.090 m, median 0.034 m)."""
+    from gbtorch.babbling.goals import planar_grid_goals
+    from gbtorch.babbling.perturbation import planar_sigma
+    from gbtorch.evaluate import measures
+
+    plant = PlanarArm(3, dtype=D64)
+    goals = planar_grid_goals(D64)
+    s = planar_sigma(3)
+    llm = LocallyLinearMap(4, 2, 3, plant.home, plant.home_outcome(), dtype=D64)
+    loop = OnlineGoalBabbling(plant, llm, goals, OnlineParams(delta_psi=0.02, delta_q=0.03, sigma=s,
+                                                                 sigma_delta=0.1 * s, lr=0.1), seed=0)
+    assert loop._alg3
+    d0 = measures(plant, llm, goals)["dx"]
+    assert torch.allclose(d0, torch.full((4,), 0.3647, dtype=D64), atol=1e-3)
+    loop.run_samples(1000)
+    d = measures(plant, llm, goals)["dx"]
+    assert float(d.median()) < 0.2 * float(d0.median()) and bool((d < 0.35 * d0).all()), d
+    assert int(loop.movement_count.min()) >= 20
+
+
+def test_alg3_learns_bha_table72():
+    """Algorithm 3 with Table 7.2's parameters (OnlineParams.bha()) on the BHA in psi coordinates: 500 samples
+    halve D^X already (0.215 m -> 0.107 and 0.086 m measured; the bound is 60%)."""
+    from gbtorch.evaluate import measures
+
+    goals = bha_goal_grid(dtype=D64)
+    plant = BionicHandlingAssistant(dtype=D64)
+    model = InternalCoordinates(LocallyLinearMap(2, 3, 9, plant.home, psi(plant.home_outcome()), dtype=D64))
+    loop = OnlineGoalBabbling(plant, model, goals, OnlineParams.bha(), seed=0)
+    d0 = measures(plant, model, goals)["dx"]
+    assert torch.allclose(d0, torch.full((2,), 0.2146, dtype=D64), atol=1e-3)
+    loop.run_samples(500)
+    d = measures(plant, model, goals)["dx"]
+    assert bool((d < 0.6 * d0).all()), d
+
+
 def test_psi_roundtrip_and_values():
     x = torch.tensor([[0.1, -0.2, 0.6], [0.0, 0.0, 0.675], [0.3, 0.1, -0.2]], dtype=D64)
     p = psi(x)
@@ -153,8 +192,31 @@ def test_bha_goals_and_psi_loop():
     loop = OnlineGoalBabbling(plant, model, goals, OnlineParams.bha(), seed=0)
     assert loop.g is inner
     assert torch.allclose(loop.goals_internal, psi(goals))
-    loop.run_samples(60)
-    # targets live in psi and advance by delta_psi = 0.01 toward a psi goal
+    assert torch.allclose(loop.target, psi(plant.home_outcome()).expand(2, 3))     # paths start at psi_home
+    # targets live in psi and advance by delta_psi = 0.01 toward a psi goal (7.1); only the landing step is shorter
+    dpsi, goals_psi = loop.params.delta_psi, psi(goals)
+    n_steps = n_land = 0
+    for _ in range(200):
+        before, end, gd, count = loop.target.clone(), loop.x_end.clone(), loop.goal_directed.clone(), loop.movement_count.clone()
+        loop.sample()
+        ended = loop.movement_count > count
+        for b in range(2):
+            step = loop.target[b] - before[b]
+            if not gd[b]:                                  # homeward: the goal target stays put
+                assert torch.equal(loop.target[b], before[b]) or ended[b]
+                continue
+            if ended[b]:                                   # lands exactly on the end-point, a psi goal
+                assert float(step.norm()) <= dpsi + 1e-12
+                assert torch.equal(loop.target[b], end[b])
+                assert float((goals_psi - end[b]).norm(dim=-1).min()) < 1e-12
+                n_land += 1
+            else:                                          # exactly delta_psi, straight toward the end-point
+                assert abs(float(step.norm()) - dpsi) < 1e-12
+                to_end = end[b] - before[b]
+                assert float(to_end.norm()) > dpsi
+                assert torch.allclose(step, dpsi * to_end / to_end.norm(), atol=1e-14)
+                n_steps += 1
+    assert n_steps > 150 and n_land >= 4
     assert torch.allclose(loop.x_prev, psi(plant(loop.q_prev)))
     assert bool((inner.count >= 1).all())
     assert model(goals.expand(2, 120, 3)).shape == (2, 120, 9)
@@ -223,6 +285,20 @@ def test_settling_noise_moves_outcomes_not_the_failure():
     eb0 = (feedback_reach(plant, g3, goals, alpha=0.2, steps=400)[2] - goals).norm(dim=-1).mean()
     eb = (feedback_reach(plant, g3, goals, alpha=0.2, steps=400, noise=1e-3, seed=2)[2] - goals).norm(dim=-1).mean()
     assert float(eb0) < 1e-5 and 5e-4 < float(eb) < 1e-2
+    # the scale, quantitatively: x - x0 = M (sigma eps), eps ~ N(0, I_3), so over 3 trials x 500 goals its
+    # covariance is sigma^2 M M^T = sigma^2 [[3, 3], [3, 5]] (measured within 3 %; a 5x scale error is 25x here)
+    sigma = 1e-3
+    many = torch.rand(500, 2, generator=torch.Generator().manual_seed(0), dtype=D64) - 0.5
+    _, q0m, x0m = feedforward_reach(plant, g3, many)
+    _, qm, xm = feedforward_reach(plant, g3, many, noise=sigma, seed=2)
+    assert torch.equal(qm, q0m)
+    d = (xm - x0m).reshape(-1, 2)
+    expect = sigma**2 * (M @ M.T)
+    assert torch.allclose(torch.cov(d.T), expect, rtol=0.1), torch.cov(d.T) / sigma**2
+    assert float(d.mean(0).abs().max()) < 4 * math.sqrt(5 / d.shape[0]) * sigma
+    # feedback's residual is one settling error: E||M sigma eps|| = 2.38 sigma (a Monte-Carlo value for this M);
+    # measured over seeds 0-7: 1.7-3.3 sigma for the 12 reaches' mean
+    assert 0.5 * 2.38 * sigma < float(eb) < 2.0 * 2.38 * sigma
 
 
 def test_failure_correlation_matches_numpy():
