@@ -49,8 +49,9 @@ def parse_args(argv=None):
     ap.add_argument("--movements", type=int, help="movements per trial (L samples each); with --resume the total to reach")
     ap.add_argument("--seed", type=int)
     ap.add_argument("--lr", type=float, help="learning rate eta")
-    ap.add_argument("--learner", choices=list(C.LEARNERS), help="inverse model: llm (default), poly or mlp; "
-                    "learner settings of another type in the preset are dropped")
+    ap.add_argument("--learner", help="inverse model: llm (default), poly, mlp, or your own single-trial network "
+                    "as 'package.module:function' (replicated over the trials); learner settings of another type "
+                    "in the preset are dropped")
     ap.add_argument("--eval-every", type=int, help="evaluate D^X every N movements")
     ap.add_argument("--out", help="output directory (default runs/latest; with --resume the checkpoint's directory)")
     ap.add_argument("--device", help="cpu or cuda")

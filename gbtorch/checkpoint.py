@@ -116,7 +116,7 @@ def checkpoint_state(loop, config: dict, history: dict | None = None, extra: dic
         "plant_state": plant.state_dict(),
         "goals": loop.goals.detach().cpu().clone(),
         "learner_class": f"{type(learner).__module__}.{type(learner).__qualname__}",
-        "learner_config": _plain(learner.config()) if hasattr(learner, "config") else {},
+        "learner_config": _plain(learner.config()),
         "learner_state": learner.state_dict(),
         "loop_class": f"{type(loop).__module__}.{type(loop).__qualname__}",
         "loop_params": _plain(loop.params.as_dict()),
@@ -203,25 +203,17 @@ def _kwargs_for(cls, kwargs: dict, dtype) -> dict:
 
 
 def learner_from_config(qualname: str, cfg: dict, dtype=torch.float32):
-    """cls(**cfg) for the class `qualname`, with dtype where the constructor takes one; a wrapper learner whose
-    config() holds {"inner_class": ..., "inner": {...}, ...} gets its inner learner rebuilt the same way."""
+    """cls(**cfg) for the class `qualname` (recorded constructor arguments), with dtype where the constructor
+    takes one; an argument recorded as {"class": ..., "args": ...} (a learner inside a learner) is rebuilt
+    first. Checkpoints of format 2 wrote {"inner_class", "inner"} for InternalCoordinates: read as well."""
     cls = _import(qualname)
-    if not cfg:
-        raise TypeError("no constructor arguments recorded")
     cfg = dict(cfg)
     if "inner_class" in cfg and "inner" in cfg:
-        inner = learner_from_config(cfg.pop("inner_class"), cfg.pop("inner"), dtype)
-        return cls(inner, **cfg)
+        cfg["inner"] = {"class": cfg.pop("inner_class"), "args": cfg["inner"]}
+    for k, v in cfg.items():
+        if isinstance(v, dict) and set(v) == {"class", "args"}:
+            cfg[k] = learner_from_config(v["class"], v["args"], dtype)
     return cls(**_kwargs_for(cls, cfg, dtype))
-
-
-def _grow_to_fit(learner, state: dict) -> None:
-    """Pre-grow every submodule with a growable capacity (the LLM) to the unit count stored in `state`."""
-    for name, mod in learner.named_modules():
-        key = f"{name}.prototypes" if name else "prototypes"
-        grow, cap = getattr(mod, "_grow_capacity", None), getattr(mod, "capacity", None)
-        if grow is not None and key in state and isinstance(cap, int) and state[key].shape[1] > cap:
-            grow(state[key].shape[1])
 
 
 def plant_from_description(desc: dict, dtype=torch.float32):
@@ -306,7 +298,6 @@ def load_learner_state(learner, ckpt: dict) -> None:
     """learner.load_state_dict from the checkpoint, with shape mismatches as CheckpointError."""
     check_compatible(ckpt, learner=learner)
     try:
-        _grow_to_fit(learner, ckpt["learner_state"])
         learner.load_state_dict(ckpt["learner_state"])
     except (RuntimeError, KeyError) as e:
         first = str(e).strip().splitlines()
@@ -363,10 +354,9 @@ def restore(ckpt, device=None, plant=None) -> Restored:
     goals = goals.to(dtype=dtype, device=device)
     try:
         learner = learner_from_config(ckpt["learner_class"], ckpt.get("learner_config") or {}, dtype)
-    except (TypeError, ValueError, KeyError):
-        learner = None
-    if learner is None:  # a learner whose config() does not name its constructor arguments
-        learner = C.build_learner(cfg.get("learner", {}), run["trials"], plant, dtype)
+    except (TypeError, ValueError, KeyError, ImportError) as e:
+        raise CheckpointError(f"cannot rebuild the checkpoint's learner {ckpt['learner_class']} from its recorded "
+                              f"arguments: {e}") from None
     if getattr(learner, "in_dim", plant.outcome_dim) != plant.outcome_dim or \
             getattr(learner, "out_dim", plant.action_dim) != plant.action_dim:
         raise CheckpointError(f"checkpoint's learner maps {learner.in_dim} -> {learner.out_dim}, but the plant "

@@ -28,7 +28,8 @@ SCHEMA = {
               "sensor_noise": NUM, "lag": NUM, "tool_length": NUM},
     "goals": {"x": LIST, "y": LIST, "z": LIST, "points": LIST, "file": str, "box": dict, "check": str},
     "learner": {"type": str, "radius": NUM, "capacity": int, "max_units": int, "rule": str, "degree": int,
-                "hidden": LIST, "activation": str, "seed": int, "coords": str},
+                "hidden": LIST, "activation": str, "seed": int, "coords": str, "input_scale": NUM, "adam_lr": NUM,
+                "replay": int, "batch": int, "online": str, "forgetting": NUM, "prior": NUM},
     "babbling": {"L": int, "p_home": NUM, "sigma": NUM, "sigma_delta": NUM, "sigma_b": NUM, "sigma_delta_b": NUM,
                  "lr": NUM, "delta_psi": NUM, "delta_q": NUM},
     "run": {"trials": int, "movements": int, "eval_every": int, "seed": int, "device": str, "dtype": str},
@@ -260,11 +261,27 @@ def build_learner(lcfg: dict, trials: int, plant, dtype=torch.float32):
     if kind == "poly":
         return Polynomial(trials, n, m, home=plant.home, dtype=dtype, **pick("degree"))
     if kind == "mlp":
-        kw = pick("hidden", "activation", "seed")
+        kw = _ensemble_keys(pick("hidden", "activation", "seed", "input_scale", "adam_lr", "replay", "batch"))
         if "hidden" in kw:
             kw["hidden"] = tuple(int(h) for h in kw["hidden"])
-        return MLP(trials, n, m, home=plant.home, dtype=dtype, **kw)
-    raise ConfigError(f"unknown learner.type {kind!r}; use one of {', '.join(LEARNERS)}")
+        return MLP(trials, n, m, home=plant.home, x_home=plant.home_outcome(), dtype=dtype, **kw)
+    if ":" in kind:  # a user's single-trial network by import path, replicated over the trials
+        from .learners.ensemble import Ensemble
+
+        kw = _ensemble_keys(pick("seed", "input_scale", "adam_lr", "replay", "batch"))
+        try:
+            return Ensemble(kind, trials, n, m, home=plant.home, x_home=plant.home_outcome(), dtype=dtype, **kw)
+        except ValueError as e:
+            raise ConfigError(f"learner.type {kind!r}: {e}") from None
+    raise ConfigError(f"unknown learner.type {kind!r}; use one of {', '.join(LEARNERS)} or a network's import path "
+                      "'package.module:function'")
+
+
+def _ensemble_keys(kw: dict) -> dict:
+    """[learner] adam_lr is the Ensemble's optimizer rate `lr` (babbling.lr is the loop's eta)."""
+    if "adam_lr" in kw:
+        kw["lr"] = kw.pop("adam_lr")
+    return kw
 
 
 class _InternalView:

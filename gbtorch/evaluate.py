@@ -24,8 +24,8 @@ def goal_errors(plant, learner, goals: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def measures(plant, learner, goals: torch.Tensor) -> dict[str, torch.Tensor]:
-    """D^X (5.14) and D^home (6.12) per trial, each (B,)."""
-    q, x = reach(plant, learner, goals)
+    """D^X (5.14) of the executed reach and D^home (6.12) of the command g(x*) per trial, each (B,)."""
+    q, _, x = feedforward_reach(plant, learner, goals)
     dx = (x - goals).norm(dim=-1)
     dx = torch.where(torch.isfinite(dx), dx, torch.full_like(dx, math.inf))
     return {"dx": dx.mean(-1), "home": (q - plant.home).norm(dim=-1).mean(-1)}

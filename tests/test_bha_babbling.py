@@ -11,6 +11,7 @@ from gbtorch.babbling.internal import InternalCoordinates, psi, psi_inverse
 from gbtorch.babbling.online import OnlineGoalBabbling, OnlineParams
 from gbtorch.evaluate import (angular_radial_errors, failure_correlation, feedback_reach, feedforward_reach, pearson,
                               repeatability)
+from gbtorch.learners.base import Learner
 from gbtorch.learners.llm import LocallyLinearMap
 from gbtorch.plants.base import Plant
 from gbtorch.plants.bha import BionicHandlingAssistant
@@ -73,22 +74,19 @@ def test_alg3_homogeneous_steps():
     assert int(loop.movement_count.min()) > 3
 
 
-class Recorder(nn.Module):
+class Recorder(Learner):
     """Wraps an LLM; records what the loop trains it on."""
 
     def __init__(self, inner):
-        super().__init__()
-        self.inner, self.trials, self.seen = inner, inner.trials, []
+        super().__init__(inner.trials, inner.in_dim, inner.out_dim)
+        self.inner, self.seen = inner, []
 
     def forward(self, x):
         return self.inner(x)
 
-    def grow(self, x):
-        self.inner.grow(x)
-
-    def update(self, x, q, w, lr):
+    def learn(self, x, q, w, lr):
         self.seen.append(q.clone())
-        self.inner.update(x, q, w, lr)
+        self.inner.learn(x, q, w, lr)
 
 
 class RecordingArm(PlanarArm):

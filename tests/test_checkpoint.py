@@ -252,4 +252,12 @@ def test_rebuild_is_generic_over_learner_class(tmp_path, kind):
     assert torch.equal(r.learner(x), learner(x))
     loop.run_samples(20)
     r.loop.run_samples(20)
-    assert all(torch.equal(a, b) for a, b in zip(learner.state_dict().values(), r.learner.state_dict().values()))
+    sa, sb = learner.state_dict(), r.learner.state_dict()
+    assert list(sa) == list(sb)
+    for k in sa:
+        if torch.is_tensor(sa[k]):
+            assert torch.equal(sa[k], sb[k]), k
+        else:  # the MLP's Adam moments (extra state) continue exactly too
+            moments = [(a, b) for i in sa[k]["adam"]["state"] for a, b in zip(sa[k]["adam"]["state"][i].values(),
+                                                                              sb[k]["adam"]["state"][i].values())]
+            assert moments and all(torch.equal(a, b) for a, b in moments), k

@@ -5,6 +5,7 @@ import torch
 from gbtorch.babbling.epochs import (draw_variations, epoch_goal_babbling, fixed_path, height_task, linear_path,
                                      make_polynomial, mean_deviation, planar_task)
 from gbtorch.babbling.motor import motor_babbling
+from gbtorch.learners.base import Learner
 from gbtorch.learners.mlp import MLP
 from gbtorch.learners.polynomial import Polynomial
 from gbtorch.plants.base import Plant
@@ -67,14 +68,13 @@ class StillPlant(Plant):
         return torch.zeros_like(q[..., :1]) + 0.5
 
 
-class Affine1D(torch.nn.Module):
-    """g(x) = G x + c per trial (a generic module: the epoch loop trains it by autograd)."""
+class Affine1D(Learner):
+    """g(x) = G x + c per trial (a generic Learner: the epoch loop trains it by the default gradient_step)."""
 
     def __init__(self, trials, m):
-        super().__init__()
+        super().__init__(trials, 1, m)
         self.G = torch.nn.Parameter(torch.zeros(trials, m, 1, dtype=torch.float64))
         self.c = torch.nn.Parameter(torch.zeros(trials, m, dtype=torch.float64))
-        self.trials = trials
 
     def forward(self, x):
         return torch.einsum("bmn,b...n->b...m", self.G, x) + self.c.reshape(self.trials, *([1] * (x.dim() - 2)), -1)

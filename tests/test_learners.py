@@ -75,10 +75,10 @@ def test_polynomial_update_equals_autograd():
     a, b = make("poly", 3), make("poly", 3)
     x, q, w = torch.rand(3, 6, 2), torch.rand(3, 6, 3), torch.rand(3, 6)
     lr = torch.tensor([0.1, 0.2, 0.3])
-    a.update(x, q, w, lr)
+    a.gradient_step(x, q, w, lr)
     weighted_sgd_step(b, x, q, w, lr)
     assert torch.allclose(a.weight, b.weight, atol=1e-6)
-    a.update(x[:, 0], q[:, 0], w[:, 0], 0.05)  # one sample per trial, float rate
+    a.gradient_step(x[:, 0], q[:, 0], w[:, 0], 0.05)  # one sample per trial, float rate
     weighted_sgd_step(b, x[:, 0], q[:, 0], w[:, 0], 0.05)
     assert torch.allclose(a.weight, b.weight, atol=1e-6)
 

@@ -71,8 +71,6 @@ def test_dx_and_dhome_hand_worked():
     # (trial 2's command lies outside the limits: see test_dhome_is_of_the_command_not_the_executed_posture)
 
 
-@pytest.mark.xfail(strict=True, reason="measures() computes D^home from the executed (clamped) posture; (6.12) and "
-                   "SPEC define it on g(x*), the command. Equal on unlimited arms (ch. 6), not on limited or hull plants")
 def test_dhome_is_of_the_command_not_the_executed_posture():
     plant, g = hand_case()
     # trial 2 commands (pi, 0) for both goals: ||(pi, 0) - (-pi/3, 2pi/3)|| = pi sqrt(16/9 + 4/9) = pi sqrt20 / 3

@@ -21,7 +21,7 @@ from typing import Callable
 import torch
 from torch import nn
 
-from ..learners.base import weighted_sgd_step
+from ..learners.base import Learner
 from ..learners.polynomial import Polynomial
 from ..plants.base import Plant
 from ..rng import TrialRNG
@@ -125,8 +125,11 @@ def epoch_goal_babbling(plant: Plant, learner: nn.Module, goals: torch.Tensor, p
     """
     if solver not in ("gradient", "lstsq"):
         raise ValueError(f"solver must be 'gradient' or 'lstsq', got {solver!r}")
-    if solver == "lstsq" and not hasattr(learner, "fit_weighted_least_squares"):
-        raise ValueError("solver='lstsq' needs a learner with fit_weighted_least_squares (e.g. Polynomial)")
+    if not isinstance(learner, Learner):
+        raise TypeError(f"the learner must be a gbtorch Learner, got {type(learner).__name__}; wrap a single-trial "
+                        "network as gbtorch.learners.Ensemble(net, trials, ...)")
+    if solver == "lstsq" and not learner.exact_fit:
+        raise ValueError("solver='lstsq' needs a learner that is linear in its parameters (exact_fit, e.g. Polynomial)")
     B = _trials(learner)
     dtype = _dtype(learner)
     rng = TrialRNG(seed, list(range(B)) if trial_ids is None else list(trial_ids), dtype=dtype)
@@ -165,10 +168,8 @@ def _regression_step(g, X, Q, w, lr, N, solver, ridge, lstsq_rate=1.0):
         if lstsq_rate != 1.0:
             with torch.no_grad():
                 g.weight.copy_(before + lstsq_rate * (g.weight - before))
-    elif isinstance(g, Polynomial):
-        g.update(X, Q, w / (2 * N), lr)
     else:
-        weighted_sgd_step(g, X, Q, w / (2 * N), lr)
+        g.gradient_step(X, Q, w / (2 * N), lr)
 
 
 def _trials(g: nn.Module) -> int:

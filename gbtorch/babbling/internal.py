@@ -9,9 +9,7 @@ so that the online loop explores, weights and learns in psi (Algorithm 3).
 from __future__ import annotations
 
 import torch
-from torch import nn
-
-from ..learners.base import weighted_sgd_step
+from ..learners.base import Learner
 
 
 def psi(x: torch.Tensor) -> torch.Tensor:
@@ -36,18 +34,17 @@ def psi_inverse(p: torch.Tensor) -> torch.Tensor:
 TRANSFORMS = {"psi": psi}
 
 
-class InternalCoordinates(nn.Module):
+class InternalCoordinates(Learner):
     """A learner g(psi(x)) seen from cartesian space. `inner` must take psi inputs (e.g. an LLM built with
-    x_home = psi(x_home)); forward/grow/update map x -> psi first. The online loop uses `inner` directly."""
+    x_home = psi(x_home)); forward, learn and gradient_step map x -> psi first. Algorithm 3 explores and
+    learns with `inner` directly."""
 
-    def __init__(self, inner: nn.Module, transform: str = "psi"):
-        super().__init__()
+    def __init__(self, inner: Learner, transform: str = "psi"):
         if transform not in TRANSFORMS:
             raise ValueError(f"unknown internal coordinates {transform!r}; known: {', '.join(TRANSFORMS)}")
+        super().__init__(inner.trials, inner.in_dim, inner.out_dim)
         self.inner = inner
         self.transform = transform
-        self.trials = inner.trials
-        self.in_dim, self.out_dim = getattr(inner, "in_dim", 3), getattr(inner, "out_dim", None)
 
     def internal(self, x: torch.Tensor) -> torch.Tensor:
         return TRANSFORMS[self.transform](x)
@@ -55,20 +52,8 @@ class InternalCoordinates(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.inner(self.internal(x))
 
-    def grow(self, x: torch.Tensor) -> None:
-        grow = getattr(self.inner, "grow", None)
-        if grow is not None:
-            grow(self.internal(x))
+    def learn(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
+        self.inner.learn(self.internal(x), q, w, lr)
 
-    def update(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
-        p = self.internal(x)
-        if getattr(self.inner, "update", None) is not None:
-            self.inner.update(p, q, w, lr)
-        else:  # a plain module: one weighted SGD step (grow was already called by the loop)
-            weighted_sgd_step(self.inner, p, q, w, lr)
-
-    def config(self) -> dict:
-        inner = self.inner
-        return {"transform": self.transform,
-                "inner_class": f"{type(inner).__module__}.{type(inner).__qualname__}",
-                "inner": inner.config() if hasattr(inner, "config") else {}}
+    def gradient_step(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
+        self.inner.gradient_step(self.internal(x), q, w, lr)

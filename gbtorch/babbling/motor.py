@@ -2,7 +2,8 @@
 
 Actions are drawn uniformly in [low, high]^m (default ±π, the joint space of Sec. 2.1), executed,
 and the same inverse model is fitted to the (x, q) pairs with the unweighted action error (2.15).
-For a Polynomial the fit is exact least squares over the whole budget (accumulated in chunks), i.e.
+For a learner linear in its parameters (`exact_fit`, e.g. Polynomial) the fit is exact least squares over the
+whole budget (accumulated in chunks), i.e.
 the best any amount of such data can give this learner; other modules take SGD steps of rate lr on
 chunks of the data. Returns D^X (5.14) on the goals.
 """
@@ -13,8 +14,6 @@ import math
 import torch
 from torch import nn
 
-from ..learners.base import weighted_sgd_step
-from ..learners.polynomial import Polynomial
 from ..plants.base import Plant
 from ..rng import TrialRNG
 from .epochs import _dtype, _trials, mean_deviation
@@ -35,12 +34,12 @@ def motor_babbling(plant: Plant, learner: nn.Module, goals: torch.Tensor, sample
         u = rng.uniform("motor_q", step, (chunk, m))[:, :k]
         q, x = plant.step(low + (high - low) * u)
         w = torch.ones(B, k, dtype=dtype)
-        if isinstance(learner, Polynomial):
+        if learner.exact_fit:
             An, cn = learner.normal_equations(x, q, w)
             An, cn = An.double(), cn.double()
             A, c = (An, cn) if A is None else (A + An, c + cn)
         else:
-            weighted_sgd_step(learner, x, q, w / (2 * k), lr)
+            learner.gradient_step(x, q, w / (2 * k), lr)
         done += k
         step += 1
     if A is not None:

@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass
 
 import torch
 
-from ..learners.base import learner_step
+from ..learners.base import Learner
 from ..rng import TrialRNG
 from .perturbation import LinearPerturbation
 from .weights import goal_babbling_weight
@@ -69,6 +69,9 @@ class OnlineGoalBabbling:
 
     def __init__(self, plant, learner, goals: torch.Tensor, params: OnlineParams | None = None,
                  seed: int = 0, trials: int | list[int] | None = None):
+        if not isinstance(learner, Learner):
+            raise TypeError(f"the learner must be a gbtorch Learner, got {type(learner).__name__}; wrap a single-trial "
+                            "network as gbtorch.learners.Ensemble(net, trials, ...)")
         self.plant, self.learner = plant, learner
         self.params = params or OnlineParams()
         home = plant.home
@@ -164,7 +167,7 @@ class OnlineGoalBabbling:
         w = goal_babbling_weight(xs_eff - self.xs_prev, x - self.x_prev, q - self.q_prev, gd)
         if ok is not None:
             w = w * ok
-        learner_step(g, x, q, w, self.params.lr)
+        g.learn(x, q, w, self.params.lr)
         self.perturbation.step(self.t)
         self.x_prev, self.q_prev, self.xs_prev = x, q, xs_eff
         self.t += 1

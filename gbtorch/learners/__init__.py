@@ -1,4 +1,5 @@
-"""Learners: inverse models g (B, ..., n) -> (B, ..., m) with B independent parameter sets."""
-from .base import Learner, learner_step, weighted_action_error, weighted_sgd_step
+"""Learners: inverse models g (B, ..., n) -> (B, ..., m) with B independent parameter sets (see base.py)."""
+from .base import Learner, weighted_action_error, weighted_sgd_step
+from .ensemble import Ensemble
 
-__all__ = ["Learner", "learner_step", "weighted_action_error", "weighted_sgd_step"]
+__all__ = ["Ensemble", "Learner", "weighted_action_error", "weighted_sgd_step"]

@@ -68,10 +68,6 @@ class LocallyLinearMap(Learner):
     def capacity(self) -> int:
         return self.prototypes.shape[1]
 
-    def config(self) -> dict:
-        return {**super().config(), "home": self.home.tolist(), "x_home": self.x_home.tolist(),
-                "radius": self.radius, "capacity": self.capacity, "max_units": self.max_units, "rule": self.rule}
-
     # -- evaluation -----------------------------------------------------------------------------
     def _activations(self, x: torch.Tensor):
         """x (B, N, n) -> scaled offsets z (B, N, K, n) and normalised responsibilities a (B, N, K)."""
@@ -175,8 +171,14 @@ class LocallyLinearMap(Learner):
         for i in range(self.in_dim):                                         # W_k += step_k z_k^T, by coordinate
             self.W[:, :, i].addcmul_(step, z[:, 0, None, :, i])
 
-    def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
-        K = state_dict["prototypes"].shape[1]
-        if K > self.capacity:
-            self._grow_capacity(K)
-        return super().load_state_dict(state_dict, strict=strict, assign=assign)
+    def learn(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
+        """The online step (Learner contract): insert a unit where x is new, then the rule's update."""
+        self.grow(x)
+        self.update(x, q, w, lr)
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        """Grow to the stored unit capacity first, so a state (also nested in a wrapper) always fits."""
+        stored = state_dict.get(prefix + "prototypes")
+        if stored is not None and stored.shape[1] > self.capacity:
+            self._grow_capacity(stored.shape[1])
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)

@@ -48,17 +48,44 @@ def polynomial_features(x: torch.Tensor, degree: int) -> torch.Tensor:
 
 
 class Polynomial(Learner):
-    """g(x) = Wᵀ Φ_P(x) with W (B, p, m); starts as g ≡ home (constant row = home, others zero)."""
+    """g(x) = Wᵀ Φ_P(x) with W (B, p, m); starts as g ≡ home (constant row = home, others zero).
 
-    def __init__(self, trials: int, in_dim: int, out_dim: int, degree: int = 3, home=None, dtype=torch.float32):
+    Online (`learn`): online="rls" (default) is recursive least squares on the weighted action error,
+    W_t = argmin Σ_i λ^(t−i) w_i ||q_i − Wᵀφ_i||² + λ^t prior⁻¹ ||W − W_0||² (λ = `forgetting`; samples with
+    w = 0 change nothing), one O(p²) update per sample: k = w Pφ / (λ + w φᵀPφ), W += k eᵀ, P = (P − k φᵀP)/λ.
+    online="gradient" takes the plain gradient step with the loop's rate instead."""
+
+    exact_fit = True
+
+    def __init__(self, trials: int, in_dim: int, out_dim: int, degree: int = 3, home=None, online: str = "rls",
+                 forgetting: float = 1.0, prior: float = 1.0, dtype=torch.float32):
         super().__init__(trials, in_dim, out_dim)
-        self.degree = int(degree)
-        self._home = None if home is None else torch.as_tensor(home).tolist()
+        if online not in ("rls", "gradient"):
+            raise ValueError(f"polynomial online rule must be 'rls' or 'gradient', got {online!r}")
+        if not (0 < forgetting <= 1 and prior > 0):
+            raise ValueError(f"polynomial RLS needs 0 < forgetting <= 1 and prior > 0, got {forgetting}, {prior}")
+        self.degree, self.online, self.forgetting = int(degree), online, float(forgetting)
         p = feature_count(in_dim, degree)
         weight = torch.zeros(trials, p, out_dim, dtype=dtype)
         if home is not None:
             weight[:, 0, :] = torch.as_tensor(home, dtype=dtype).expand(trials, out_dim)
         self.weight = nn.Parameter(weight)
+        if online == "rls":
+            self.register_buffer("P", float(prior) * torch.eye(p, dtype=dtype).expand(trials, p, p).clone())
+
+    @torch.no_grad()
+    def learn(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
+        """One sample per trial: the RLS update of the class docstring (or the gradient step)."""
+        if self.online == "gradient":
+            return self.gradient_step(x, q, w, lr)
+        phi = self.features(x)                                               # (B, p)
+        P, W = self.P, self.weight
+        Pphi = (P * phi.unsqueeze(1)).sum(-1)                                # (B, p), elementwise: B-independent bits
+        lam = torch.where(w > 0, torch.full_like(w, self.forgetting), torch.ones_like(w))
+        k = (w / (lam + w * (phi * Pphi).sum(-1))).unsqueeze(-1) * Pphi      # gain (B, p)
+        e = q - (W * phi.unsqueeze(-1)).sum(1)                               # (B, m)
+        W.add_(k.unsqueeze(-1) * e.unsqueeze(1))
+        self.P = (P - k.unsqueeze(-1) * Pphi.unsqueeze(1)) / lam[:, None, None]
 
     @property
     def home(self) -> torch.Tensor:
@@ -81,8 +108,8 @@ class Polynomial(Learner):
         return phi, q.reshape(B, -1, self.out_dim), w.reshape(B, -1)
 
     @torch.no_grad()
-    def update(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
-        """Gradient step on Σ w ||q − Wᵀφ||², gradient −2 Σ w φ eᵀ; any number of samples per trial."""
+    def gradient_step(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
+        """Gradient step on Σ w ||q − Wᵀφ||² in closed form, gradient −2 Σ w φ eᵀ; any number of samples per trial."""
         phi, q, w = self._flat(x, q, w)
         e = q - torch.bmm(phi, self.weight)
         grad = -2.0 * torch.bmm((phi * w[..., None]).transpose(1, 2), e)
@@ -122,5 +149,3 @@ class Polynomial(Learner):
         scale = radius / dev.abs().amax(dim=(1, 2)).clamp_min(1e-12)
         self.weight[:, 1:] = rand * scale[:, None, None]
 
-    def config(self) -> dict:
-        return {**super().config(), "degree": self.degree, "home": self._home}

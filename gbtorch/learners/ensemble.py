@@ -1,0 +1,192 @@
+"""An ordinary single-trial network as a learner: B independent copies, run at once with torch.func.
+
+`Ensemble(net, trials, in_dim, out_dim, home=q_home, x_home=x_home)` builds trial b's copy of `net` (an
+import path "package.module:function", or a callable, returning an nn.Module that maps (N, n) -> (N, m))
+under a seed of its own, stacks the copies' parameters (`torch.func.stack_module_state`) and evaluates
+them with `vmap(functional_call)`, so trial b's numbers do not depend on B. The model is
+g(x) = q_home + net((x - x_home) / input_scale); the last module with parameters starts at zero, so
+g = q_home before learning (thesis Sec. 6.2: learning starts at the home posture).
+
+Online learning (`learn`, Algorithm 2's per-sample step): the sample joins a bounded replay of the last
+`replay` weighted samples per trial, and one `torch.optim.Adam` step (rate `lr`) is taken on the weighted
+action error sum w ||q - g(x)||^2 averaged over a minibatch of `batch` samples (the newest plus uniform
+draws from the replay, per-trial counter-based streams). The loop's eta does not apply here: the
+optimizer's own rate does. Replay memory: replay * (n + m + 1) * 4 bytes per trial in float32.
+"""
+from __future__ import annotations
+
+import copy
+import importlib
+import inspect
+import os
+import sys
+
+import torch
+from torch import nn
+from torch.func import functional_call, stack_module_state, vmap
+
+from ..rng import TrialRNG, trial_generator
+from .base import Learner
+
+
+def resolve_factory(net):
+    """'package.module:function' (or 'package.module.function') -> the callable; callables pass through.
+    The current directory is searched too, so a file mynet.py beside the run is found as 'mynet:make_net'."""
+    if callable(net):
+        return net
+    if not isinstance(net, str) or not net.strip():
+        raise ValueError(f"a network is given as 'package.module:function' or a callable, got {net!r}")
+    mod, sep, name = net.partition(":") if ":" in net else net.rpartition(".")
+    if not mod or not name:
+        raise ValueError(f"network {net!r}: expected 'package.module:function'")
+    if os.getcwd() not in sys.path:          # a user's module next to where train.py / gbtorch-eval run
+        sys.path.append(os.getcwd())
+    try:
+        obj = importlib.import_module(mod)
+    except ImportError as e:
+        raise ValueError(f"network {net!r}: cannot import module {mod!r} ({e})") from None
+    for part in name.split("."):
+        if not hasattr(obj, part):
+            raise ValueError(f"network {net!r}: module {mod!r} has no {name!r}")
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise ValueError(f"network {net!r} is not callable")
+    return obj
+
+
+def import_path(fn) -> str | None:
+    """'module:qualname' of an importable function or class, None for lambdas, locals and partials."""
+    mod, qual = getattr(fn, "__module__", None), getattr(fn, "__qualname__", None)
+    if not mod or not qual or "<" in qual or mod == "__main__":
+        return None
+    return f"{mod}:{qual}"
+
+
+def _build(factory, in_dim: int, out_dim: int) -> nn.Module:
+    takes = [p for p in inspect.signature(factory).parameters.values()
+             if p.default is p.empty and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    net = factory(in_dim, out_dim) if len(takes) >= 2 else factory()
+    if not isinstance(net, nn.Module):
+        raise ValueError(f"the network factory returned {type(net).__name__}, not an nn.Module")
+    return net
+
+
+class Ensemble(Learner):
+    """B copies of a single-trial network, stacked along dim 0; see the module docstring."""
+
+    def __init__(self, net, trials: int, in_dim: int, out_dim: int, home=None, x_home=None,
+                 input_scale: float = 0.25, lr: float = 3e-3, lr_decay: float | None = None, replay: int = 2000,
+                 batch: int = 64, seed: int = 0, dtype=torch.float32):
+        super().__init__(trials, in_dim, out_dim)
+        if not (input_scale > 0 and lr > 0 and replay >= 1 and batch >= 1):
+            raise ValueError(f"Ensemble needs input_scale > 0, lr > 0, replay >= 1, batch >= 1; got {input_scale}, "
+                             f"{lr}, {replay}, {batch}")
+        factory = resolve_factory(net)
+        copies = []
+        for b in range(self.trials):
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(int(torch.randint(2**62, (1,), generator=trial_generator(seed, b, "ensemble"))))
+                copies.append(_build(factory, self.in_dim, self.out_dim).to(dtype))
+        self._check_shape(copies[0], dtype)
+        for c in copies:                      # zero the last parameterised layer: g = q_home before learning
+            layers = [m for m in c.modules() if next(m.parameters(recurse=False), None) is not None]
+            if not layers:
+                raise ValueError("the network has no parameters to learn")
+            with torch.no_grad():
+                for p in layers[-1].parameters(recurse=False):
+                    p.zero_()
+        params, buffers = stack_module_state(copies)
+        self._names = list(params)
+        self._bnames = list(buffers)
+        for i, k in enumerate(self._names):
+            self.register_parameter(f"p{i}", nn.Parameter(params[k].detach().clone()))
+        for i, k in enumerate(self._bnames):
+            self.register_buffer(f"b{i}", buffers[k].detach().clone())
+        object.__setattr__(self, "_skeleton", copy.deepcopy(copies[0]).to("meta"))
+        home = torch.zeros(self.out_dim) if home is None else torch.as_tensor(home)
+        x_home = torch.zeros(self.in_dim) if x_home is None else torch.as_tensor(x_home)
+        self.register_buffer("home", home.to(dtype).reshape(self.out_dim).clone())
+        self.register_buffer("x_home", x_home.to(dtype).reshape(self.in_dim).clone())
+        self.input_scale, self.replay, self.batch, self.seed = float(input_scale), int(replay), int(batch), int(seed)
+        self.lr, self.lr_decay = float(lr), None if lr_decay is None else float(lr_decay)
+        B = self.trials
+        self.register_buffer("rx", torch.zeros(B, self.replay, self.in_dim, dtype=dtype))
+        self.register_buffer("rq", torch.zeros(B, self.replay, self.out_dim, dtype=dtype))
+        self.register_buffer("rw", torch.zeros(B, self.replay, dtype=dtype))
+        self.register_buffer("seen", torch.zeros((), dtype=torch.long))
+        object.__setattr__(self, "_opt", torch.optim.Adam(list(self.parameters()), lr=float(lr)))
+        object.__setattr__(self, "_rng", TrialRNG(self.seed, B, dtype=dtype))
+
+    def _check_shape(self, net, dtype):
+        try:
+            out = net(torch.zeros(3, self.in_dim, dtype=dtype))
+        except Exception as e:  # the user's module cannot take (N, n) inputs
+            raise ValueError(f"the network does not accept inputs of shape (N, {self.in_dim}): {e}") from None
+        if tuple(out.shape) != (3, self.out_dim):
+            raise ValueError(f"the network maps (3, {self.in_dim}) to {tuple(out.shape)}, expected (3, {self.out_dim})")
+
+    def config(self) -> dict:
+        cfg = super().config()
+        if "net" in cfg and not isinstance(cfg["net"], str):
+            path = import_path(cfg["net"])
+            if path is None:
+                raise ValueError("this Ensemble's network cannot be saved: give it as 'package.module:function' "
+                                 "(a lambda, partial or local function has no import path)")
+            cfg["net"] = path
+        return cfg
+
+    def _stacked(self):
+        return ({k: getattr(self, f"p{i}") for i, k in enumerate(self._names)},
+                {k: getattr(self, f"b{i}") for i, k in enumerate(self._bnames)})
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, ..., n) -> (B, ..., m): q_home + net_b((x - x_home) / input_scale) for each trial b."""
+        B, lead = x.shape[0], x.shape[:-1]
+        xs = (x.reshape(B, -1, self.in_dim) - self.x_home) / self.input_scale
+        skeleton = self._skeleton
+
+        def one(p, bufs, xb):
+            return functional_call(skeleton, (p, bufs), (xb,))
+
+        y = vmap(one)(*self._stacked(), xs)
+        return (self.home + y).reshape(*lead, self.out_dim)
+
+    def learn(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr=None) -> None:
+        """Store (x, q, w) in the replay, then one Adam step on a minibatch of it (the newest sample included)."""
+        t = int(self.seen)
+        slot = t % self.replay
+        self.rx[:, slot], self.rq[:, slot], self.rw[:, slot] = x, q, w
+        self.seen += 1
+        filled = min(t + 1, self.replay)
+        u = self._rng.uniform("ensemble/replay", t, (self.batch,))
+        idx = (u * filled).long().clamp_max(filled - 1).to(self.rx.device)
+        idx[:, 0] = slot
+        X = self.rx.gather(1, idx.unsqueeze(-1).expand(-1, -1, self.in_dim))
+        Q = self.rq.gather(1, idx.unsqueeze(-1).expand(-1, -1, self.out_dim))
+        W = self.rw.gather(1, idx)
+        opt = self._opt
+        if self.lr_decay is not None:         # lr / (1 + t / lr_decay): Adam's noise floor falls as data accumulate
+            opt.param_groups[0]["lr"] = self.lr / (1.0 + t / self.lr_decay)
+        opt.zero_grad(set_to_none=True)
+        with torch.enable_grad():
+            err = Q - self(X)
+            ((W * (err * err).sum(-1)).sum() / self.batch).backward()
+        opt.step()
+        opt.zero_grad(set_to_none=True)
+
+    def get_extra_state(self):
+        return {"adam": self._opt.state_dict()}
+
+    def set_extra_state(self, state) -> None:
+        self._opt.load_state_dict(state["adam"])
+
+    def _apply(self, fn, *args, **kwargs):
+        """Module.to / .double move the optimizer's moments along with the parameters."""
+        super()._apply(fn, *args, **kwargs)
+        opt = self.__dict__.get("_opt")
+        if opt is not None:
+            for st in opt.state.values():
+                for k, v in st.items():
+                    if torch.is_tensor(v) and k != "step":
+                        st[k] = fn(v)
+        return self

@@ -1,0 +1,208 @@
+"""The learner contract (learners/base.py): gradient_step is autograd of the weighted loss for every shipped
+learner, the LLM's rules are gradient steps of their stated losses, recursive least squares equals the batch
+solution, constructor arguments are recorded automatically, and a user's ordinary network is a learner."""
+import pytest
+import torch
+from torch import nn
+
+from gbtorch.babbling.goals import planar_grid_goals
+from gbtorch.babbling.internal import InternalCoordinates, psi
+from gbtorch.babbling.online import OnlineGoalBabbling, OnlineParams
+from gbtorch.checkpoint import learner_from_config
+from gbtorch.learners import Ensemble, Learner, weighted_sgd_step
+from gbtorch.learners.llm import LocallyLinearMap
+from gbtorch.learners.mlp import MLP
+from gbtorch.learners.polynomial import Polynomial
+from gbtorch.plants import PlanarArm
+
+D64 = torch.float64
+
+
+def small_net(n, m):
+    """A user's ordinary single-trial network (module level, so it has an import path)."""
+    return nn.Sequential(nn.Linear(n, 16), nn.Tanh(), nn.Linear(16, m))
+
+
+def trained_llm(rule, B=3):
+    """An LLM with several units and non-zero W (a short online run), float64."""
+    plant = PlanarArm(3, dtype=D64)
+    g = LocallyLinearMap(B, 2, 3, plant.home, plant.home_outcome(), radius=0.1, rule=rule, dtype=D64)
+    OnlineGoalBabbling(plant, g, planar_grid_goals(D64), OnlineParams(lr=0.2), seed=1).run_samples(150)
+    assert int(g.count.min()) >= 3
+    return g
+
+
+def learners(B=3):
+    home = torch.tensor([0.1, -0.2, 0.3], dtype=D64)
+    x_home = torch.tensor([0.4, 0.1], dtype=D64)
+    poly = Polynomial(B, 2, 3, degree=3, home=home, dtype=D64)
+    with torch.no_grad():
+        poly.weight.add_(0.1 * torch.randn(poly.weight.shape, generator=torch.Generator().manual_seed(0), dtype=D64))
+    mlp = MLP(B, 2, 3, hidden=(8, 6), home=home, x_home=x_home, dtype=D64)
+    user = Ensemble(small_net, B, 2, 3, home=home, x_home=x_home, dtype=D64)
+    for e in (mlp, user):   # move away from the zero output layer so every parameter has a gradient
+        with torch.no_grad():
+            for p in e.parameters():
+                p.add_(0.1 * torch.randn(p.shape, generator=torch.Generator().manual_seed(p.numel()), dtype=D64))
+    llm = trained_llm("gradient", B)
+    inner = LocallyLinearMap(B, 3, 3, home, psi(torch.tensor([0.1, 0.2, 0.6], dtype=D64)), dtype=D64)
+    return {"llm": llm, "poly": poly, "mlp": mlp, "user": user, "psi-llm": InternalCoordinates(inner)}
+
+
+@pytest.mark.parametrize("name", ["llm", "poly", "mlp", "user", "psi-llm"])
+def test_gradient_step_is_autograd_of_the_weighted_loss(name):
+    a, b = learners()[name], learners()[name]
+    B = 3
+    gen = torch.Generator().manual_seed(5)
+    n = a.in_dim
+    base = torch.tensor([0.4, 0.1, 0.6][:n], dtype=D64)
+    x = base + 0.1 * torch.randn(B, 6, n, generator=gen, dtype=D64)
+    q = torch.randn(B, 6, 3, generator=gen, dtype=D64)
+    w = torch.rand(B, 6, generator=gen, dtype=D64)
+    lr = torch.tensor([0.01, 0.02, 0.03], dtype=D64)
+    before = [p.detach().clone() for p in a.parameters()]
+    a.gradient_step(x, q, w, lr)
+    if name == "psi-llm":   # the wrapper steps its inner model on psi(x)
+        weighted_sgd_step(b.inner, psi(x), q, w, lr)
+    else:
+        weighted_sgd_step(b, x, q, w, lr)
+    moved = [not torch.equal(p0, p) for p0, p in zip(before, a.parameters())]
+    assert any(moved)
+    for pa, pb in zip(a.parameters(), b.parameters()):
+        assert torch.allclose(pa, pb, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("rule", ["gradient", "local"])
+def test_llm_rules_are_gradient_steps_of_their_losses(rule):
+    """gradient: E = w ||q - g(x)||^2 on the blended output; local: E = w sum_k a_k ||q - (W_k z_k + o_k)||^2."""
+    g = trained_llm(rule)
+    ref = trained_llm(rule)
+    gen = torch.Generator().manual_seed(2)
+    x = torch.tensor([0.4, 0.0], dtype=D64) + 0.05 * torch.randn(3, 2, generator=gen, dtype=D64)
+    q = torch.randn(3, 3, generator=gen, dtype=D64)
+    w = torch.rand(3, generator=gen, dtype=D64)
+    g.update(x, q, w, 0.1)
+    with torch.enable_grad():
+        z, a = ref._activations(x.unsqueeze(1))
+        if rule == "gradient":
+            err = q - ref(x)
+            loss = (w * (err * err).sum(-1)).sum()
+        else:
+            h = ref._local(z[:, 0])                                            # (B, m, K)
+            loss = (w[:, None] * a[:, 0] * ((q.unsqueeze(-1) - h) ** 2).sum(1)).sum()
+        gW, go = torch.autograd.grad(loss, [ref.W, ref.o])
+    assert not torch.equal(g.o, ref.o)
+    assert torch.allclose(g.W, ref.W - 0.1 * gW, rtol=1e-10, atol=1e-13)
+    assert torch.allclose(g.o, ref.o - 0.1 * go, rtol=1e-10, atol=1e-13)
+
+
+def test_rls_equals_the_batch_weighted_least_squares_solution():
+    """After N samples, W is the exact minimiser of sum lambda^(N-i) w_i ||q_i - W^T phi_i||^2 +
+    lambda^N / prior ||W - W0||^2 (solved independently by the normal equations), zero weights included."""
+    B, N, lam, prior = 2, 40, 0.97, 3.0
+    g = Polynomial(B, 2, 2, degree=2, home=[0.5, -0.5], online="rls", forgetting=lam, prior=prior, dtype=D64)
+    W0 = g.weight.detach().clone()
+    gen = torch.Generator().manual_seed(3)
+    X = torch.rand(B, N, 2, generator=gen, dtype=D64)
+    Q = torch.randn(B, N, 2, generator=gen, dtype=D64)
+    Wt = torch.rand(B, N, generator=gen, dtype=D64)
+    Wt[:, ::7] = 0.0                                            # zero-weight samples: no information, no forgetting
+    for i in range(N):
+        g.learn(X[:, i], Q[:, i], Wt[:, i], lr=None)
+    phi = g.features(X)                                          # (B, N, p)
+    p = phi.shape[-1]
+    for b in range(B):
+        pos = Wt[b] > 0
+        ages = torch.cumsum(pos.flip(0).to(D64), 0).flip(0) - pos.to(D64)   # later informative samples
+        decay = lam ** ages
+        total = lam ** float(pos.sum())
+        A = total / prior * torch.eye(p, dtype=D64) + (phi[b].T * (decay * Wt[b])) @ phi[b]
+        c = total / prior * W0[b] + (phi[b].T * (decay * Wt[b])) @ Q[b]
+        assert torch.allclose(g.weight[b], torch.linalg.solve(A, c), rtol=1e-9, atol=1e-11)
+
+
+class Affine(Learner):
+    """A user's Learner subclass with its own constructor arguments and no config() of its own."""
+
+    def __init__(self, trials, in_dim, out_dim, offset=0.0, *, scale=1.0, dtype=torch.float32):
+        super().__init__(trials, in_dim, out_dim)
+        self.A = nn.Parameter(scale * torch.ones(trials, out_dim, in_dim, dtype=dtype))
+        self.c = nn.Parameter(torch.full((trials, out_dim), float(offset), dtype=dtype))
+
+    def forward(self, x):
+        return (self.A.unsqueeze(1) * x.reshape(x.shape[0], -1, 1, self.in_dim)).sum(-1).reshape(
+            *x.shape[:-1], self.out_dim) + self.c.reshape(x.shape[0], *([1] * (x.dim() - 2)), self.out_dim)
+
+
+def test_constructor_arguments_are_recorded_and_rebuild_the_learner():
+    g = Affine(2, 3, 4, 0.5, scale=2.0, dtype=D64)
+    assert g.config() == {"trials": 2, "in_dim": 3, "out_dim": 4, "offset": 0.5, "scale": 2.0}
+    h = learner_from_config(f"{__name__}.Affine", g.config(), D64)
+    assert type(h) is Affine and h.c.dtype == D64 and torch.equal(h.c, g.c) and torch.equal(h.A, g.A)
+    mlp = MLP(2, 2, 3, hidden=(5,), lr=0.01).config()           # the outermost constructor is what is recorded
+    assert mlp["hidden"] == [5] and mlp["lr"] == 0.01 and "net" not in mlp
+    wrapped = InternalCoordinates(trained_llm("local"))
+    cfg = wrapped.config()
+    assert cfg["inner"]["class"].endswith("LocallyLinearMap") and cfg["transform"] == "psi"
+    rebuilt = learner_from_config("gbtorch.babbling.internal.InternalCoordinates", cfg, D64)
+    assert type(rebuilt.inner) is LocallyLinearMap and rebuilt.inner.rule == "local"
+
+
+def run_user_loop(trials, samples=60):
+    plant = PlanarArm(3)
+    g = Ensemble(f"{__name__}:small_net", len(trials), 2, 3, home=plant.home, x_home=plant.home_outcome(), batch=8)
+    loop = OnlineGoalBabbling(plant, g, planar_grid_goals(), OnlineParams(lr=0.1), seed=2, trials=trials)
+    loop.run_samples(samples)
+    return g
+
+
+def test_user_module_trial_b_is_the_same_for_B_1_and_4():
+    one, four = run_user_loop([0]), run_user_loop([0, 1, 2, 3])
+    for p1, p4 in zip(one.parameters(), four.parameters()):
+        assert torch.equal(p1[0], p4[0])
+    x = torch.rand(4, 7, 2)
+    assert torch.equal(one(x[:1]), four(x)[:1])
+    fresh = Ensemble(small_net, 4, 2, 3)
+    assert not torch.equal(fresh.p0[0], fresh.p0[1])             # the trials have their own initial weights
+    assert torch.equal(fresh.p0[2], Ensemble(small_net, 3, 2, 3).p0[2])
+
+
+def test_user_module_starts_at_home_and_learns():
+    plant = PlanarArm(3)
+    g = Ensemble(small_net, 2, 2, 3, home=plant.home, x_home=plant.home_outcome())
+    goals = planar_grid_goals()
+    assert torch.equal(g(goals.expand(2, 25, 2)), plant.home.expand(2, 25, 3))
+    loop = OnlineGoalBabbling(plant, g, goals, OnlineParams(), seed=0)
+    from gbtorch.evaluate import measures
+    d0 = measures(plant, g, goals)["dx"]
+    loop.run_movements(40)
+    assert bool((measures(plant, g, goals)["dx"] < 0.5 * d0).all())
+
+
+def test_ensemble_bad_networks_and_unsavable_factories_are_clear_errors():
+    with pytest.raises(ValueError, match=r"maps \(3, 2\) to \(3, 4\), expected \(3, 3\)"):
+        Ensemble(lambda n, m: nn.Linear(n, 4), 2, 2, 3)
+    with pytest.raises(ValueError, match="cannot import module 'no_such_module'"):
+        Ensemble("no_such_module:net", 2, 2, 3)
+    with pytest.raises(ValueError, match="has no 'nope'"):
+        Ensemble(f"{__name__}:nope", 2, 2, 3)
+    g = Ensemble(lambda n, m: small_net(n, m), 2, 2, 3)
+    with pytest.raises(ValueError, match="give it as 'package.module:function'"):
+        g.config()
+    assert Ensemble(small_net, 2, 2, 3).config()["net"] == f"{__name__}:small_net"
+
+
+def test_loop_rejects_a_module_that_is_not_a_learner():
+    plant = PlanarArm(3)
+    with pytest.raises(TypeError, match="wrap a single-trial network as gbtorch.learners.Ensemble"):
+        OnlineGoalBabbling(plant, small_net(2, 3), planar_grid_goals())
+
+
+def test_replay_memory_is_bounded_and_holds_the_newest_samples():
+    g = MLP(2, 2, 3, hidden=(4,), replay=50, batch=4)
+    xs = torch.rand(120, 2, 2)
+    for t in range(120):
+        g.learn(xs[t], torch.rand(2, 3), torch.ones(2), None)
+    assert g.rx.shape == (2, 50, 2) and g.rq.shape == (2, 50, 3) and int(g.seen) == 120
+    held = {tuple(r.tolist()) for r in g.rx[0]}
+    assert held == {tuple(xs[t, 0].tolist()) for t in range(70, 120)}
