@@ -116,6 +116,38 @@ def branch(robot, ee_link: str, source: str = "URDF"):
     return chain[::-1]
 
 
+def check_joints(joints, source: str = "URDF") -> None:
+    """UrdfError naming the first joint that kinematics cannot use: an axis of zero length or with NaN/inf,
+    a non-finite origin, non-finite limits, lower > upper, or a non-finite mimic multiplier/offset."""
+    for j in joints:
+        if j.origin is not None and not np.isfinite(np.asarray(j.origin, dtype=float)).all():
+            raise UrdfError(f"joint {j.name!r} in {source}: its <origin> has NaN or inf")
+        if j.type not in MOVING:
+            continue
+        if j.axis is not None:
+            axis = np.asarray(j.axis, dtype=float)
+            if not np.isfinite(axis).all():
+                raise UrdfError(f"joint {j.name!r} in {source}: <axis xyz> has NaN or inf: {axis.tolist()}")
+            if np.linalg.norm(axis) < 1e-12:
+                raise UrdfError(f"joint {j.name!r} in {source}: <axis xyz=\"0 0 0\"> has zero length; give the "
+                                "direction it turns or slides about, e.g. xyz=\"0 0 1\"")
+        lim = j.limit
+        if lim is not None and j.type != "continuous":
+            for what in ("lower", "upper"):
+                v = getattr(lim, what)
+                if v is not None and not math.isfinite(float(v)):
+                    raise UrdfError(f"joint {j.name!r} in {source}: <limit {what}> is {float(v)}; limits must be "
+                                    "finite (use a continuous joint for an unlimited one)")
+            if lim.lower is not None and lim.upper is not None and float(lim.lower) > float(lim.upper):
+                raise UrdfError(f"joint {j.name!r} in {source}: <limit> has lower {float(lim.lower):.6g} > "
+                                f"upper {float(lim.upper):.6g}")
+        if j.mimic is not None:
+            for what in ("multiplier", "offset"):
+                v = getattr(j.mimic, what)
+                if v is not None and not math.isfinite(float(v)):
+                    raise UrdfError(f"joint {j.name!r} in {source}: <mimic {what}> is {float(v)}")
+
+
 def _skew4(axis: np.ndarray) -> np.ndarray:
     k = np.zeros((4, 4))
     x, y, z = axis
@@ -192,6 +224,8 @@ class UrdfPlant(Plant):
             raise UrdfError("joints list has duplicates")
         if not joints:
             raise UrdfError(f"no actuated joints between the root and {ee_link!r}")
+        used = {j.name for j in chain} | set(joints)
+        check_joints([j for j in robot.robot.joints if j.name in used], self.source)
         lo, hi = [], []
         for name in joints:
             j = jmap[name]
@@ -204,6 +238,8 @@ class UrdfPlant(Plant):
         hi = hi if upper is None else [float(v) for v in upper]
         if len(lo) != len(joints) or len(hi) != len(joints):
             raise UrdfError(f"lower/upper need one value per action joint ({len(joints)}), got {len(lo)} and {len(hi)}")
+        if any(math.isnan(v) for v in lo + hi):
+            raise UrdfError("lower/upper must be numbers, got NaN")
         if any(not a < b for a, b in zip(lo, hi)):
             bad = [n for n, a, b in zip(joints, lo, hi) if not a < b]
             raise UrdfError(f"joint limits must have lower < upper; not so for {', '.join(bad)}")
