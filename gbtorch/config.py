@@ -6,6 +6,7 @@ names the key. Defaults are the thesis's ch. 6 values (OnlineParams cites them).
 from __future__ import annotations
 
 import copy
+import math
 from pathlib import Path
 
 import torch
@@ -24,15 +25,17 @@ SCHEMA = {
     "name": str,
     "description": str,
     "plant": {"type": str, "dof": int, "length": NUM, "urdf": str, "ee": str, "coords": str, "joints": LIST,
-              "home": LIST, "lower": LIST, "upper": LIST, "backend": str, "robot": str, "actions": str,
+              "home": (list, str), "lower": LIST, "upper": LIST, "backend": str, "robot": str, "actions": str,
               "sensor_noise": NUM, "lag": NUM, "tool_length": NUM},
-    "goals": {"x": LIST, "y": LIST, "z": LIST, "points": LIST, "file": str, "box": dict, "check": str},
+    "goals": {"x": LIST, "y": LIST, "z": LIST, "points": LIST, "file": str, "box": dict, "check": str,
+              "auto": (bool, int, float)},
     "learner": {"type": str, "radius": NUM, "capacity": int, "max_units": int, "rule": str, "degree": int,
                 "hidden": LIST, "activation": str, "seed": int, "coords": str},
     "babbling": {"L": int, "p_home": NUM, "sigma": NUM, "sigma_delta": NUM, "sigma_b": NUM, "sigma_delta_b": NUM,
                  "lr": NUM, "delta_psi": NUM, "delta_q": NUM},
     "run": {"trials": int, "movements": int, "eval_every": int, "seed": int, "device": str, "dtype": str},
 }
+RUN_MIN = {"trials": 1, "movements": 1, "eval_every": 1, "seed": 0}
 DEFAULT_RUN = {"trials": 10, "movements": 1000, "eval_every": 10, "seed": 0, "device": "cpu", "dtype": "float32"}
 
 
@@ -42,7 +45,8 @@ class ConfigError(ValueError):
 
 def _typename(t) -> str:
     ts = t if isinstance(t, tuple) else (t,)
-    return " or ".join("number" if x is float else x.__name__ for x in ts if not (x is int and float in ts))
+    return " or ".join("number" if x is float else "string" if x is str else x.__name__
+                       for x in ts if not (x is int and float in ts))
 
 
 def validate(cfg: dict, source: str = "preset") -> dict:
@@ -58,8 +62,13 @@ def validate(cfg: dict, source: str = "preset") -> dict:
                 if k not in spec:
                     raise ConfigError(f"{source}: unknown key {key}.{k!r}; known in [{key}]: {', '.join(spec)}")
                 t = spec[k]
-                if isinstance(v, bool) or not isinstance(v, t):
+                if (isinstance(v, bool) and bool not in (t if isinstance(t, tuple) else (t,))) or not isinstance(v, t):
                     raise ConfigError(f"{source}: {key}.{k} must be {_typename(t)}, got {type(v).__name__} {v!r}")
+                if isinstance(v, float) and not math.isfinite(v):
+                    raise ConfigError(f"{source}: {key}.{k} must be a finite number, got {v}")
+                low = RUN_MIN.get(k) if key == "run" else None
+                if low is not None and v < low:
+                    raise ConfigError(f"{source}: run.{k} must be >= {low}, got {v}")
         elif not isinstance(val, spec):
             raise ConfigError(f"{source}: {key} must be {_typename(spec)}")
     return cfg
@@ -104,8 +113,40 @@ def device_of(name: str) -> torch.device:
     return dev
 
 
-def build_plant(pcfg: dict, dtype=torch.float32):
-    """[plant] -> Plant."""
+def build_plant(pcfg: dict, dtype=torch.float32, goals=None, warn: bool = True):
+    """[plant] -> Plant. plant.home may be a list or "auto" / "mid" / "zero" (gbtorch.plants.posture;
+    auto aims at `goals` when given); warns when a home joint is on or within 2% of a limit."""
+    from .plants.posture import HOME_CHOICES, choose_home, warn_near_limits
+
+    home = pcfg.get("home")
+    if isinstance(home, str):
+        if home not in HOME_CHOICES:
+            raise ConfigError(f"plant.home must be a list of joint values or one of {', '.join(HOME_CHOICES)}, "
+                              f"got {home!r}")
+        if pcfg.get("type") == "bha":
+            raise ConfigError(f"plant.home = {home!r} does not apply to a bha plant (give its nine lengths)")
+        rest = {k: v for k, v in pcfg.items() if k != "home"}
+        probe = _build_plant(rest, torch.float64)
+        if isinstance(goals, dict):          # a [goals] table: aim at its points unless they are auto goals
+            try:
+                goals = None if "auto" in goals else build_goals(goals, probe.outcome_dim, coords_of(probe),
+                                                                 torch.float64)
+            except ConfigError:
+                goals = None                 # build_goals reports it again, after the plant is built
+        if goals is not None:
+            goals = torch.as_tensor(goals, dtype=torch.float64)
+            if goals.dim() != 2 or goals.shape[1] != probe.outcome_dim or goals.shape[0] == 0:
+                goals = None                 # the goals' own check reports the wrong shape
+        q = choose_home(probe, home, goals)
+        q = probe.to_joint(q) if hasattr(probe, "to_joint") else q
+        pcfg = {**rest, "home": [float(v) for v in q]}
+    plant = _build_plant(pcfg, dtype)
+    if warn:
+        warn_near_limits(plant)
+    return plant
+
+
+def _build_plant(pcfg: dict, dtype=torch.float32):
     from .plants.planar import PlanarArm
     from .plants.urdf import UrdfPlant
 
@@ -140,9 +181,25 @@ def build_plant(pcfg: dict, dtype=torch.float32):
 
 
 def build_goals(gcfg: dict, n: int, coords: str = "xyz", dtype=torch.float32, plant=None) -> torch.Tensor:
-    """[goals] -> (K, n): per-axis value lists (x, y, z as observed), explicit points, a file, or a box.
+    """[goals] -> (K, n): per-axis value lists (x, y, z as observed), explicit points, a file, a box, or
+    auto = true | SIZE (a reachable grid around the home effector, babbling/workspace.auto_goals).
     With `plant` (and goals.check not "off") the set is validated against it: an error if the home outcome
     is far outside, a warning for goals a sampled workspace estimate cannot reach (babbling/workspace.py)."""
+    if "auto" in gcfg:
+        from .babbling.workspace import GoalSetError, auto_goals
+
+        other = sorted(set(gcfg) & {"x", "y", "z", "points", "file", "box"})
+        if other:
+            raise ConfigError(f"goals.auto and goals.{other[0]} exclude each other: give one kind of goals")
+        a = gcfg["auto"]
+        if a is False or (not isinstance(a, bool) and not (math.isfinite(a) and a > 0)):
+            raise ConfigError(f"goals.auto must be true (size from the reach) or a box edge > 0 in metres, got {a!r}")
+        if plant is None:
+            raise ConfigError("goals.auto needs the plant (auto goals are built around its home effector)")
+        try:
+            return auto_goals(plant, None if a is True else float(a), dtype=dtype)
+        except GoalSetError as e:
+            raise ConfigError(str(e)) from None
     if "points" in gcfg:
         goals = torch.tensor(gcfg["points"], dtype=dtype)
     elif "file" in gcfg:
@@ -177,46 +234,111 @@ def build_goals(gcfg: dict, n: int, coords: str = "xyz", dtype=torch.float32, pl
 
 
 def read_goals_file(path, dtype=torch.float32) -> torch.Tensor:
-    """Goals from a text/CSV file (one goal per row, comma or whitespace separated) or a .pt/.npy file."""
+    """Goals from a text/CSV file (one goal per row, comma or whitespace separated) or a .pt/.npy file;
+    a ConfigError says what is wrong: not found, empty, a row that is no numbers, rows of unequal length."""
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"goals file not found: {p}")
-    if p.suffix == ".npy":
-        import numpy as np
+    if p.suffix in (".npy", ".pt"):
+        try:
+            if p.suffix == ".npy":
+                import numpy as np
 
-        return torch.as_tensor(np.load(p), dtype=dtype)
-    if p.suffix == ".pt":
-        return torch.as_tensor(torch.load(p, weights_only=True), dtype=dtype)
+                goals = torch.as_tensor(np.load(p), dtype=dtype)
+            else:
+                goals = torch.as_tensor(torch.load(p, weights_only=True), dtype=dtype)
+        except Exception as e:  # noqa: BLE001 - numpy/torch raise assorted errors on bad files
+            raise ConfigError(f"goals file {p}: cannot read it ({type(e).__name__}: {e})") from None
+        if goals.dim() != 2 or goals.shape[0] == 0:
+            raise ConfigError(f"goals file {p}: expected a (K, n) table of K >= 1 goals, got shape {tuple(goals.shape)}")
+        return goals
     rows = []
-    for line in p.read_text().splitlines():
+    for i, line in enumerate(p.read_text(errors="replace").splitlines(), 1):
         line = line.split("#")[0].strip()
         if line:
             try:
                 rows.append([float(v) for v in line.replace(",", " ").split()])
             except ValueError:
-                raise ConfigError(f"goals file {p}: cannot read row {line!r}") from None
-    if not rows or len({len(r) for r in rows}) != 1:
-        raise ConfigError(f"goals file {p}: needs rows of equal length")
+                raise ConfigError(f"goals file {p}: line {i} is not numbers: {line!r}") from None
+            if len(rows[-1]) != len(rows[0]):
+                raise ConfigError(f"goals file {p}: line {i} has {len(rows[-1])} values, the first goal has "
+                                  f"{len(rows[0])}: every row must be one goal with the same coordinates")
+    if not rows:
+        raise ConfigError(f"goals file {p} is empty: expected one goal per row (comma or space separated)")
     return torch.tensor(rows, dtype=dtype)
+
+
+def parse_auto_goals(spec: str):
+    """`auto` -> True, `auto:SIZE` -> SIZE (metres, finite, > 0); anything else -> None (not auto goals)."""
+    s = spec.strip()
+    if s.lower() == "auto":
+        return True
+    if not s.lower().startswith("auto:"):
+        return None
+    try:
+        size = float(s[5:])
+    except ValueError:
+        size = math.nan
+    if not (math.isfinite(size) and size > 0):
+        raise ConfigError(f"--goals {spec!r}: auto:SIZE needs a box edge SIZE > 0 in metres, e.g. auto:0.2")
+    return size
 
 
 def parse_goal_spec(spec: str, dtype=torch.float32) -> torch.Tensor:
     """`lo:hi:num,lo:hi:num[,...]` (one linspace per coordinate, product) or a goals file path."""
     if Path(spec).is_file():
         return read_goals_file(spec, dtype)
+    if ":" not in spec or Path(spec).suffix.lower() in (".csv", ".txt", ".npy", ".pt", ".dat", ".tsv"):
+        raise ConfigError(f"goals file not found: {spec} (or give lo:hi:num per coordinate, or auto)")
     try:
         axes = []
         for part in spec.split(","):
             lo, hi, num = part.split(":")
-            num = int(num)
-            axes.append([float(lo)] if num == 1 else
-                        [float(lo) + (float(hi) - float(lo)) * i / (num - 1) for i in range(num)])
-    except ValueError:
-        raise ConfigError(f"--goals {spec!r}: expected a file or 'lo:hi:num,lo:hi:num' per coordinate") from None
+            lo, hi, num = float(lo), float(hi), int(num)
+            if not (math.isfinite(lo) and math.isfinite(hi)) or num < 1:
+                raise ConfigError(f"--goals {spec!r}: {part!r} needs finite lo, hi and num >= 1")
+            axes.append([lo] if num == 1 else [lo + (hi - lo) * i / (num - 1) for i in range(num)])
+    except ValueError as e:
+        if isinstance(e, ConfigError):
+            raise
+        raise ConfigError(f"--goals {spec!r}: expected a file, auto[:SIZE] or 'lo:hi:num,lo:hi:num' per "
+                          "coordinate") from None
     return grid_goals(*axes, dtype=dtype)
 
 
+def join_negative_values(argv, flags=("--goals", "--home")) -> list:
+    """`--goals -0.06:0.14:4,...` -> `--goals=-0.06:0.14:4,...`: argparse reads a value that starts with
+    '-' as a flag; for these flags a following '-<digit>' or '-.' is always meant as the value."""
+    argv, out, i = [str(a) for a in argv], [], 0
+    while i < len(argv):
+        a = argv[i]
+        if a in flags and i + 1 < len(argv) and argv[i + 1][:1] == "-" and argv[i + 1][1:2] in tuple("0123456789."):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
+def home_value(spec: str):
+    """--home: 'auto' | 'mid' | 'zero' -> that string; 'v1,v2,...' -> finite floats (URDF units)."""
+    s = spec.strip().lower()
+    if s in ("auto", "mid", "zero"):
+        return s
+    try:
+        vals = [float(v) for v in spec.split(",")]
+    except ValueError:
+        raise ConfigError(f"--home {spec!r}: expected auto, mid, zero or comma-separated joint values") from None
+    if not all(math.isfinite(v) for v in vals):
+        raise ConfigError(f"--home {spec!r}: joint values must be finite numbers")
+    return vals
+
+
 def build_params(bcfg: dict) -> OnlineParams:
+    bad = [k for k, v in bcfg.items() if isinstance(v, float) and not math.isfinite(v)]
+    if bad:
+        raise ConfigError(f"babbling.{bad[0]} must be a finite number, got {bcfg[bad[0]]}")
     p = OnlineParams(**{k: (float(v) if k != "L" else int(v)) for k, v in bcfg.items()})
     if p.L < 1 or not 0 <= p.p_home <= 1 or p.lr <= 0 or p.sigma < 0 or p.sigma_delta < 0:
         raise ConfigError(f"babbling parameters out of range: {p}")

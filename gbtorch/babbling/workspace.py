@@ -110,3 +110,39 @@ def check_goals(plant, goals: torch.Tensor, reach_tolerance: float = 0.005, min_
                       f"sampled workspace estimate, worst {float(err.max()):.3f}), e.g. {ex}",
                       UnreachableGoalsWarning, stacklevel=2)
     return {"home_distance": home_dist, "diameter": diameter, "reach_error": err, "unreachable": bad}
+
+
+AUTO_POINTS = {1: 9, 2: 5, 3: 4}     # auto goals per axis: 9, 5x5 or 4x4x4 (the presets' grids)
+AUTO_FRACTION = 0.35                 # auto goal box edge as a fraction of the reach (UR5 preset: 0.30 m of 0.85 m)
+
+
+def chain_reach(plant, samples: int = 4096, seed: int = 0) -> float:
+    """The chain's reach: half the largest extent of a sampled workspace (about the arm's length)."""
+    _, x = sample_workspace(plant, samples, seed)
+    return float((x.max(0).values - x.min(0).values).max()) / 2
+
+
+def auto_goals(plant, size: float | None = None, points: int | None = None, reach_tolerance: float = 0.005,
+               shrink: float = 0.8, tries: int = 8, dtype=None) -> torch.Tensor:
+    """A grid of reachable goals around the home effector f(q_home): a cube of edge `size` (default
+    AUTO_FRACTION of the chain's reach), `points` per axis (AUTO_POINTS), shrunk by `shrink` until every
+    goal passes the reachability check (reach_errors); GoalSetError if none of `tries` sizes does."""
+    from .goals import box_goals
+
+    n = plant.outcome_dim
+    size = AUTO_FRACTION * chain_reach(plant) if size is None else float(size)
+    if not (math.isfinite(size) and size > 0):
+        raise GoalSetError(f"auto goals: the box size must be a positive number of metres, got {size}")
+    points = int(points or AUTO_POINTS.get(n, 3))
+    centre = plant.home_outcome().tolist()
+    worst = math.nan
+    for _ in range(tries):
+        goals = box_goals(centre, size, points, dtype=plant.home.dtype).to(plant.home.device)
+        err = reach_errors(plant, goals, reach_tolerance=reach_tolerance)
+        worst = float(err.max())
+        if worst <= reach_tolerance:
+            return goals if dtype is None else goals.to(dtype)
+        size *= shrink
+    raise GoalSetError(f"auto goals: no box around the home effector {[round(v, 4) for v in centre]} is reachable "
+                       f"(down to {size / shrink:.3f} m, worst goal {worst:.3f} m away); choose another home "
+                       "(--home) or give goals")
