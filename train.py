@@ -4,6 +4,8 @@
     python train.py                                  # robots/planar5.toml
     python train.py robots/planar20.toml --trials 100
     python train.py urdf/planar_20.urdf --ee tip --coords xy --goals 0.1:0.7:5,-0.3:0.3:5
+    python train.py z1 --ee gripperStator            # a shipped robot: auto home, auto goals (--goals auto)
+    python train.py z1 --ee gripperStator --info     # what gbtorch sees: links, joints, home, reach, goals
     python train.py --resume runs/latest/checkpoint.pt --movements 2000   # continue to 2000 movements
 
 Ctrl-C or SIGTERM stops after the current sample and writes every output, checkpoint included; a
@@ -35,7 +37,7 @@ HERE = Path(__file__).resolve().parent
 DEFAULT_PRESET = HERE / "robots" / "planar5.toml"
 METRICS_HEADER = ["movement", "dx_mean", "dx_median", "dx_q10", "dx_q25", "dx_q75", "dx_q90", "home_median"]
 # flags that define the experiment: fixed by the checkpoint when resuming
-_FIXED_ON_RESUME = ("ee", "coords", "joints", "goals", "trials", "seed", "lr", "learner", "dtype")
+_FIXED_ON_RESUME = ("ee", "coords", "joints", "goals", "home", "trials", "seed", "lr", "learner", "dtype")
 
 
 def parse_args(argv=None):
@@ -44,7 +46,14 @@ def parse_args(argv=None):
     ap.add_argument("--ee", help="end-effector link (URDF)")
     ap.add_argument("--coords", help="observed coordinates, e.g. xy or xyz (URDF)")
     ap.add_argument("--joints", help="comma-separated action joints (URDF; default: the effector's branch)")
-    ap.add_argument("--goals", help="goals file, or lo:hi:num per coordinate, comma-separated")
+    ap.add_argument("--goals", help="goals file, lo:hi:num per coordinate comma-separated (negative values need no "
+                    "'='), or auto[:SIZE]: a reachable cube of edge SIZE m (default from the reach) around the "
+                    "home effector; default for a URDF or robot name: auto")
+    ap.add_argument("--home", help="home posture: comma-separated joint values (URDF units), mid (middle of "
+                    "every range), zero (zeros clamped into the limits) or auto (well-conditioned, away from "
+                    "limits; default for a URDF or robot name)")
+    ap.add_argument("--info", action="store_true", help="print what gbtorch sees of the robot (links, joints, "
+                    "limits, home, f(q_home), reach, auto goals) and exit")
     ap.add_argument("--trials", type=int, help="independent trials B run at once")
     ap.add_argument("--movements", type=int, help="movements per trial (L samples each); with --resume the total to reach")
     ap.add_argument("--seed", type=int)
@@ -55,24 +64,43 @@ def parse_args(argv=None):
     ap.add_argument("--out", help="output directory (default runs/latest; with --resume the checkpoint's directory)")
     ap.add_argument("--device", help="cpu or cuda")
     ap.add_argument("--dtype", choices=["float32", "float64"])
-    ap.add_argument("--quiet", action="store_true", help="no progress output")
+    ap.add_argument("--quiet", action="store_true", help="no progress output (the final summary is still printed)")
     ap.add_argument("--resume", metavar="CHECKPOINT", help="continue the run saved in CHECKPOINT (file or its directory)")
     ap.add_argument("--checkpoint-every", type=int, metavar="N", help="also write checkpoint.pt every N movements")
     ap.add_argument("--no-plots", action="store_true", help="do not write the figures")
-    return ap.parse_args(argv)
+    return ap.parse_args(C.join_negative_values(sys.argv[1:] if argv is None else argv, ("--goals", "--home")))
+
+
+# (flag, lowest allowed value, what it counts): every numeric flag, checked before any work
+_INT_FLAGS = (("trials", 1, "trials"), ("movements", 1, "movements"), ("eval_every", 1, "movements"),
+              ("checkpoint_every", 1, "movements"), ("seed", 0, "seed"))
+
+
+def check_flags(args) -> None:
+    """Range-check every numeric flag (ConfigError naming the flag); NaN and inf are never accepted."""
+    import math
+
+    for key, low, what in _INT_FLAGS:
+        v = getattr(args, key, None)
+        if v is not None and v < low:
+            flag = "--" + key.replace("_", "-")
+            raise C.ConfigError(f"{flag} must be a whole number >= {low} ({what}), got {v}")
+    if args.lr is not None and not (math.isfinite(args.lr) and args.lr > 0):
+        raise C.ConfigError(f"--lr must be a finite number > 0 (the learning rate eta, e.g. 0.1), got {args.lr}")
 
 
 def config_from_args(args) -> dict:
     """The preset (or a bare URDF's config) with command-line overrides applied."""
     robot = Path(args.robot or DEFAULT_PRESET)
     if robot.suffix != ".toml":  # a URDF file or a shipped robot's short name (gbtorch.plants.robots)
-        if not args.ee or not args.goals:
-            raise C.ConfigError("a bare URDF or robot name needs --ee LINK and --goals (file or lo:hi:num,...)")
+        if not args.ee:
+            raise C.ConfigError("a bare URDF or robot name needs --ee LINK (see: python train.py ROBOT --info)")
         key = "urdf" if robot.suffix == ".urdf" or robot.is_file() else "robot"
-        plant = {"type": "urdf", key: str(robot), "ee": args.ee, "coords": args.coords or "xyz"}
+        plant = {"type": "urdf", key: str(robot), "ee": args.ee, "coords": args.coords or "xyz", "home": "auto"}
         if args.joints:
             plant["joints"] = args.joints.split(",")
-        cfg = {"name": robot.stem, "plant": plant, "goals": {}, "learner": {"type": "llm"}, "babbling": {}}
+        cfg = {"name": robot.stem, "plant": plant, "goals": {"auto": True}, "learner": {"type": "llm"},
+               "babbling": {}}
     else:
         cfg = C.load_preset(robot)
         if args.ee or args.coords or args.joints:
@@ -80,8 +108,12 @@ def config_from_args(args) -> dict:
             pl.update({k: v for k, v in (("ee", args.ee), ("coords", args.coords)) if v})
             if args.joints:
                 pl["joints"] = args.joints.split(",")
+    if getattr(args, "home", None):
+        cfg.setdefault("plant", {})["home"] = C.home_value(args.home)
     if args.goals:
-        cfg["goals"] = {"points": C.parse_goal_spec(args.goals, torch.float64).tolist()}
+        auto = C.parse_auto_goals(args.goals)
+        cfg["goals"] = {"auto": auto} if auto is not None else \
+            {"points": C.parse_goal_spec(args.goals, torch.float64).tolist()}
     if args.lr is not None:
         cfg.setdefault("babbling", {})["lr"] = args.lr
     if args.learner and args.learner != cfg.get("learner", {}).get("type", "llm"):
@@ -104,7 +136,7 @@ def resume_config(ckpt: dict, args) -> dict:
     if args.robot:  # a robot named next to --resume must be the checkpoint's robot
         other = config_from_args(argparse.Namespace(**{**vars(args), "movements": None, "eval_every": None}))
         try:
-            plant = C.build_plant(other.get("plant", {}), torch.float64)
+            plant = C.build_plant(other.get("plant", {}), torch.float64, goals=other.get("goals", {}), warn=False)
         except (ValueError, FileNotFoundError) as e:
             raise C.ConfigError(f"{args.robot}: {e}") from None
         check_compatible(ckpt, plant=plant)
@@ -129,24 +161,31 @@ def check_writable(out: Path) -> None:
 
 
 class Progress:
-    """A one-line progress bar on stderr: movements done and the current median D^X."""
+    """Progress on stderr through tqdm: movements done, rate, ETA and the current median D^X as postfix.
+    Off with quiet; where stderr is not a terminal it updates at most every 30 s."""
 
     def __init__(self, total: int, quiet: bool = False, start: int = 0):
         self.total, self.quiet, self.t0 = total, quiet, time.time()
-        self.tty = sys.stderr.isatty()
-        self.last = start / max(total, 1) if start else -1.0
+        self.bar = None
+        if not quiet:
+            from tqdm import tqdm
+
+            tty = sys.stderr.isatty()
+            self.bar = tqdm(total=total, initial=start, unit="mov", file=sys.stderr, dynamic_ncols=True,
+                            mininterval=0.2 if tty else 30.0, desc="movements", leave=True)
+        self.done = start
 
     def show(self, done: int, dx_median: float) -> None:
-        if self.quiet:
+        if self.bar is None:
             return
-        frac = done / max(self.total, 1)
-        if not self.tty and frac < 1 and frac - self.last < 0.1:
-            return
-        self.last = frac
-        bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
-        line = (f"[{bar}] {done}/{self.total} movements  median D^X {dx_median:.4f} m  "
-                f"{time.time() - self.t0:.1f} s")
-        print(("\r" if self.tty else "") + line, end="" if self.tty and frac < 1 else "\n", file=sys.stderr, flush=True)
+        self.bar.set_postfix_str(f"median D^X {dx_median:.4f} m", refresh=False)
+        self.bar.update(done - self.done)
+        self.done = done
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
 
 
 class StopSignals:
@@ -188,7 +227,7 @@ def train(cfg: dict, out: Path, quiet: bool = False, *, resume=None, checkpoint_
         if "global" in r.checkpoint.get("rng", {}):
             set_global_rng_state(r.checkpoint["rng"]["global"])
     else:
-        plant = C.build_plant(cfg.get("plant", {}), dtype).to(device)
+        plant = C.build_plant(cfg.get("plant", {}), dtype, goals=cfg.get("goals", {})).to(device)
         goals = C.build_goals(cfg.get("goals", {}), plant.outcome_dim, C.coords_of(plant), dtype, plant=plant)
         goals = goals.to(device)
         learner = C.build_learner(cfg.get("learner", {}), run["trials"], plant, dtype).to(device)
@@ -240,10 +279,14 @@ def train(cfg: dict, out: Path, quiet: bool = False, *, resume=None, checkpoint_
                     break
         except KeyboardInterrupt:
             interrupted, hard = "SIGINT", True
+        except BaseException:
+            progress.close()             # the error line starts on a line of its own
+            raise
     # what the run reached: an extra evaluation where it stopped off the schedule (not kept in the history)
     out_rows, out_curve, out_marks = list(rows), list(curve), list(marks)
     if interrupted and not hard and loop.t != t_eval:
         evaluate(out_rows, out_curve, out_marks)
+    progress.close()
     dx = torch.stack(out_curve)
     summary = {
         "name": cfg.get("name", ""), "trials": learner.trials, "movements": loop.movements, "samples": loop.t,
@@ -289,8 +332,19 @@ def write_plots(out: Path, plant, learner, goals, marks, dx, name: str = "", qui
 def main(argv=None) -> int:
     args = parse_args(argv)
     try:
-        if args.checkpoint_every is not None and args.checkpoint_every < 1:
-            raise C.ConfigError("--checkpoint-every must be a positive number of movements")
+        check_flags(args)
+        if args.info:
+            from gbtorch.info import info
+
+            goals = None
+            if args.goals:
+                auto = C.parse_auto_goals(args.goals)
+                goals = {"auto": auto} if auto is not None else \
+                    {"points": C.parse_goal_spec(args.goals, torch.float64).tolist()}
+            robot = args.robot or (None if args.ee else str(DEFAULT_PRESET))
+            print(info(robot, args.ee, C.home_value(args.home) if args.home else "auto", goals,
+                       args.coords or "xyz", args.joints.split(",") if args.joints else None))
+            return 0
         if args.resume:
             ckpt = load_checkpoint(args.resume)
             cfg = resume_config(ckpt, args)
@@ -308,8 +362,7 @@ def main(argv=None) -> int:
     except OSError as e:
         print(f"error: {e.strerror or e}: {e.filename or ''}".rstrip(": "), file=sys.stderr)
         return 2
-    if not args.quiet:
-        print(json.dumps(summary, indent=2))
+    print(json.dumps(summary, indent=2))     # --quiet hides progress only, never the result
     return 130 if summary["interrupted"] else 0
 
 

@@ -1,0 +1,145 @@
+"""`gbtorch info ROBOT_OR_URDF [--ee LINK]`: what gbtorch sees of a robot, on one screen.
+
+    gbtorch info                              # the shipped robots' short names (offline) and whether installed
+    gbtorch info z1                           # links, actuated joints with types and limits, leaf links
+    gbtorch info z1 --ee gripperStator        # + chosen home, f(q_home), reach, the auto goal box
+    gbtorch info ur5 --ee tool0 --home zero   # the same for another home (auto, mid, zero or values)
+    python train.py z1 --ee gripperStator --info   # the same from train.py (takes its --home/--goals too)
+
+The numbers a new robot needs (where the effector is at home, how far the arm reaches, which goals are
+reachable) without training anything.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import textwrap
+import warnings
+
+import torch
+
+from . import config as C
+
+WIDTH = 100
+
+
+def _fmt(v) -> str:
+    return "[" + ", ".join(f"{float(x):.4g}" for x in v) + "]"
+
+
+def _wrap(label: str, items) -> list[str]:
+    return textwrap.wrap(", ".join(items), WIDTH, initial_indent=f"{label}: ", subsequent_indent="    ") or [f"{label}: -"]
+
+
+def shipped_lines() -> list[str]:
+    from .plants.robots import ROBOTS, available
+
+    ok = available()
+    have = [n for n in sorted(ROBOTS) if ok[n]]
+    missing = [n for n in sorted(ROBOTS) if not ok[n]]
+    lines = _wrap("shipped robots (offline)", have)
+    if missing:
+        lines += _wrap("not installed (pip install -e .[robots])", missing)
+    return lines
+
+
+def robot_lines(urdf: str, ee: str | None = None, home="auto", goals: dict | None = None,
+                coords: str = "xyz", joints=None) -> list[str]:
+    """The info screen for a URDF file or short name: links, joints, and with `ee` the plant's home,
+    f(q_home), reach and goals (the auto box unless `goals` gives others)."""
+    from .plants.robots import resolve_urdf
+    from .plants.urdf import MOVING, _read_text, kinematic_urdf, load_robot
+
+    path = resolve_urdf(urdf) if not str(urdf).lstrip().startswith("<") else None
+    robot = load_robot(kinematic_urdf(_read_text(path)), str(path))
+    links = [l.name for l in robot.robot.links]
+    parents = {j.parent for j in robot.robot.joints}
+    lines = [f"robot: {robot.robot.name}  ({path})", *_wrap(f"links ({len(links)})", links),
+             *_wrap("leaf links (effector candidates)", [l for l in links if l not in parents])]
+    plant = None
+    if ee:
+        pcfg = {"type": "urdf", "urdf": str(path), "ee": ee, "coords": coords, "home": home}
+        if joints:
+            pcfg["joints"] = list(joints)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            plant = C.build_plant(pcfg, torch.float64, goals=goals or {})
+        on = set(plant.joints)
+    act = [j for j in robot.robot.joints if j.type in MOVING and j.mimic is None]
+    lines.append(f"actuated joints ({len(act)})" + ("; * = action of this plant, home value" if plant else "") + ":")
+    for j in act:
+        lim = j.limit
+        lo = "-inf" if j.type == "continuous" or lim is None or lim.lower is None else f"{lim.lower:.4g}"
+        hi = "inf" if j.type == "continuous" or lim is None or lim.upper is None else f"{lim.upper:.4g}"
+        mark, h = " ", ""
+        if plant is not None and j.name in on:
+            mark, h = "*", f"  home {plant.joint_home[plant.joints.index(j.name)]:.4g}"
+        lines.append(f" {mark} {j.name:<28} {j.type:<10} [{lo}, {hi}]{h}")
+    if plant is None:
+        lines.append("give --ee LINK for the home, f(q_home), reach and auto goals")
+        return lines
+    from .babbling.workspace import AUTO_FRACTION, chain_reach
+    from .plants.posture import conditioning
+
+    reach = chain_reach(plant)
+    x = plant.home_outcome()
+    lines.append(f"effector {ee}, coords {coords}, {plant.action_dim} actions"
+                 + (f" ({len(plant.off_branch)} off the effector's branch)" if plant.off_branch else ""))
+    lines.append(f"home ({home if isinstance(home, str) else 'given'}): {_fmt(plant.joint_home)}")
+    lines.append(f"f(q_home) = {_fmt(x)} m; conditioning sigma_min(J)/reach = "
+                 f"{float(conditioning(plant, plant.home[None], reach)):.3f} (0 = singular)")
+    lines.append(f"reach (half the sampled workspace's largest extent): {reach:.4g} m")
+    for w in caught:
+        lines.append(f"warning: {w.message}")
+    gcfg = goals or {"auto": True}
+    try:
+        g = C.build_goals(gcfg, plant.outcome_dim, coords, torch.float64, plant=plant)
+    except C.ConfigError as e:
+        lines.append(f"goals: not usable: {e}")
+        return lines
+    lo, hi = g.min(0).values, g.max(0).values
+    kind = "auto" if "auto" in gcfg else "given"
+    size = f", edge {float((hi - lo).max()):.4g} m" + (f" (default {AUTO_FRACTION} x reach, shrunk until reachable)"
+                                                      if gcfg.get("auto") is True else "")
+    lines.append(f"goals ({kind}): {g.shape[0]} in the box {_fmt(lo)} .. {_fmt(hi)}{size}")
+    return lines
+
+
+def info(robot: str | None = None, ee: str | None = None, home="auto", goals: dict | None = None,
+         coords: str = "xyz", joints=None) -> str:
+    """The whole info screen as text; a preset .toml is read for its plant and goals."""
+    if robot is None:
+        return "\n".join(shipped_lines())
+    if str(robot).endswith(".toml"):
+        cfg = C.load_preset(robot)
+        pl = cfg.get("plant", {})
+        if pl.get("type", "urdf") != "urdf":
+            raise C.ConfigError(f"{robot}: info describes URDF robots; this preset's plant is {pl.get('type')!r}")
+        robot = pl.get("urdf", pl.get("robot"))
+        ee, coords, joints = ee or pl.get("ee"), pl.get("coords", coords), joints or pl.get("joints")
+        home = pl.get("home", home) if home == "auto" else home
+        goals = goals or cfg.get("goals")
+    return "\n".join([*robot_lines(robot, ee, home, goals, coords, joints), *shipped_lines()])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="gbtorch", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("info", help="links, joints, home, f(q_home), reach and auto goals of a robot")
+    p.add_argument("robot", nargs="?", help="URDF file, shipped short name or preset .toml (none: list the shipped)")
+    p.add_argument("--ee", help="end-effector link")
+    p.add_argument("--coords", default="xyz")
+    p.add_argument("--joints", help="comma-separated action joints")
+    p.add_argument("--home", default="auto", help="auto (default), mid, zero or comma-separated values")
+    args = ap.parse_args(C.join_negative_values(sys.argv[1:] if argv is None else argv, ("--home",)))
+    try:
+        home = C.home_value(args.home)
+        print(info(args.robot, args.ee, home, None, args.coords, args.joints.split(",") if args.joints else None))
+    except (C.ConfigError, FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
