@@ -12,6 +12,12 @@ arm and head) the mean absolute deviation |g(x*)_j - q_home,j| of those joints o
     # one process per preset, then one table:
     for p in ur5 panda iiwa humanoid; do python benchmarks/robots.py --presets $p --json /tmp/$p.json & done; wait
     python benchmarks/robots.py --merge /tmp/{ur5,panda,iiwa,humanoid}.json
+    python benchmarks/robots.py --auto                # every offline arm, auto home + auto goals, no tuning
+    python benchmarks/robots.py --auto --robots z1 so101 --trials 5 --movements 300
+
+--auto: no preset at all. Each arm of AUTO_ARMS is given only its short name and effector link (the task);
+home = "auto", goals.auto = true and the default learner and babbling parameters, exactly what
+`python train.py NAME --ee LINK` does without --home or --goals.
 """
 from __future__ import annotations
 
@@ -31,6 +37,11 @@ from gbtorch.babbling.online import OnlineGoalBabbling  # noqa: E402
 from gbtorch.evaluate import bootstrap_speed, measures  # noqa: E402
 
 PRESETS = ["ur5", "panda", "iiwa", "humanoid"]
+# every arm shipped offline (example-robot-data, pybullet_data): short name -> effector link (the task)
+AUTO_ARMS = {"ur3": "tool0", "ur5": "tool0", "ur10": "tool0", "panda": "panda_hand_tcp", "xarm7": "link_eef",
+             "z1": "gripperStator", "kinova": "j2s6s200_end_effector", "so101": "gripper_frame_link",
+             "so100": "jaw", "baxter": "left_gripper", "iiwa": "lbr_iiwa_link_7",
+             "panda_pybullet": "panda_grasptarget"}
 MARKS = (0, 100, 1000, 3000)
 
 
@@ -39,9 +50,16 @@ def irrelevant_joints(plant) -> list[int]:
     return list(getattr(plant, "off_branch", []))
 
 
-def run_preset(name: str, trials: int, movements: int, seed: int = 0) -> dict:
-    cfg = C.load_preset(ROOT / "robots" / f"{name}.toml")
-    plant = C.build_plant(cfg["plant"])
+def auto_config(name: str) -> dict:
+    """The config train.py builds for `NAME --ee LINK` without a preset: auto home, auto goals, defaults."""
+    return {"name": name, "plant": {"type": "urdf", "robot": name, "ee": AUTO_ARMS[name], "coords": "xyz",
+                                    "home": "auto"},
+            "goals": {"auto": True}, "learner": {"type": "llm"}, "babbling": {}}
+
+
+def run_preset(name: str, trials: int, movements: int, seed: int = 0, auto: bool = False) -> dict:
+    cfg = auto_config(name) if auto else C.load_preset(ROOT / "robots" / f"{name}.toml")
+    plant = C.build_plant(cfg["plant"], goals=cfg["goals"])
     goals = C.build_goals(cfg["goals"], plant.outcome_dim, C.coords_of(plant), plant=plant)
     learner = C.build_learner(cfg.get("learner", {}), trials, plant)
     loop = OnlineGoalBabbling(plant, learner, goals, C.build_params(cfg.get("babbling", {})), seed=seed)
@@ -92,6 +110,11 @@ def table(results: list[dict]) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--presets", nargs="+", default=PRESETS)
+    ap.add_argument("--auto", action="store_true", help="the shipped arms without presets (AUTO_ARMS): auto home, "
+                    "auto goals, default parameters")
+    ap.add_argument("--robots", nargs="+", help="with --auto: these short names only (default all of AUTO_ARMS)")
+    ap.add_argument("--movements-for", nargs="+", default=[], metavar="NAME=N",
+                    help="fewer movements for the named robots (slow ones), e.g. baxter=1000")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--movements", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=0)
@@ -109,9 +132,13 @@ def main(argv=None) -> int:
         return 0
     torch.set_num_threads(args.threads)
     results = []
-    for name in args.presets:
-        results.append(run_preset(name, args.trials, args.movements, args.seed))
-        print(f"{name}: done in {results[-1]['seconds']} s", file=sys.stderr, flush=True)
+    fewer = {k: int(v) for k, v in (x.split("=") for x in args.movements_for)}
+    names = (args.robots or list(AUTO_ARMS)) if args.auto else args.presets
+    for name in names:
+        results.append(run_preset(name, args.trials, fewer.get(name, args.movements), args.seed, auto=args.auto))
+        print(f"{name}: done in {results[-1]['seconds']} s, D^X {results[-1]['dx_median']}", file=sys.stderr, flush=True)
+        if args.json:
+            Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
     print(table(results))
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
