@@ -99,8 +99,8 @@ def config_from_args(args) -> dict:
         plant = {"type": "urdf", key: str(robot), "ee": args.ee, "coords": args.coords or "xyz", "home": "auto"}
         if args.joints:
             plant["joints"] = args.joints.split(",")
-        cfg = {"name": robot.stem, "plant": plant, "goals": {"auto": True}, "learner": {"type": "llm"},
-               "babbling": {}}
+        cfg = {"name": robot.stem, "plant": plant, "goals": {"auto": True},
+               "learner": {"type": "llm", "radius": "auto"}, "babbling": {}}
     else:
         cfg = C.load_preset(robot)
         if args.ee or args.coords or args.joints:

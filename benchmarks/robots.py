@@ -54,7 +54,7 @@ def auto_config(name: str) -> dict:
     """The config train.py builds for `NAME --ee LINK` without a preset: auto home, auto goals, defaults."""
     return {"name": name, "plant": {"type": "urdf", "robot": name, "ee": AUTO_ARMS[name], "coords": "xyz",
                                     "home": "auto"},
-            "goals": {"auto": True}, "learner": {"type": "llm"}, "babbling": {}}
+            "goals": {"auto": True}, "learner": {"type": "llm", "radius": "auto"}, "babbling": {}}
 
 
 def run_preset(name: str, trials: int, movements: int, seed: int = 0, auto: bool = False) -> dict:

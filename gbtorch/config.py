@@ -29,7 +29,7 @@ SCHEMA = {
               "sensor_noise": NUM, "lag": NUM, "tool_length": NUM},
     "goals": {"x": LIST, "y": LIST, "z": LIST, "points": LIST, "file": str, "box": dict, "check": str,
               "auto": (bool, int, float)},
-    "learner": {"type": str, "radius": NUM, "capacity": int, "max_units": int, "rule": str, "degree": int,
+    "learner": {"type": str, "radius": (int, float, str), "capacity": int, "max_units": int, "rule": str, "degree": int,
                 "hidden": LIST, "activation": str, "seed": int, "coords": str},
     "babbling": {"L": int, "p_home": NUM, "sigma": NUM, "sigma_delta": NUM, "sigma_b": NUM, "sigma_delta_b": NUM,
                  "lr": NUM, "delta_psi": NUM, "delta_q": NUM},
@@ -357,6 +357,8 @@ def build_learner(lcfg: dict, trials: int, plant, dtype=torch.float32):
     from .learners.polynomial import Polynomial
 
     kind = lcfg.get("type", "llm")
+    if kind == "llm" and isinstance(lcfg.get("radius"), str):
+        lcfg = {**lcfg, "radius": auto_radius(plant, lcfg["radius"])}
     n, m = plant.outcome_dim, plant.action_dim
     coords = lcfg.get("coords", "cartesian")
     if coords not in ("cartesian", "psi"):
@@ -387,6 +389,19 @@ def build_learner(lcfg: dict, trials: int, plant, dtype=torch.float32):
             kw["hidden"] = tuple(int(h) for h in kw["hidden"])
         return MLP(trials, n, m, home=plant.home, dtype=dtype, **kw)
     raise ConfigError(f"unknown learner.type {kind!r}; use one of {', '.join(LEARNERS)}")
+
+
+AUTO_RADIUS = 0.1    # LLM radius per metre of reach: the thesis's d = 0.1 m for its 1 m planar arm (Sec. 6.3.1)
+
+
+def auto_radius(plant, spec: str = "auto") -> float:
+    """learner.radius = "auto": AUTO_RADIUS x the chain's reach, so a small arm gets proportionally finer
+    local models (the linear error of a unit grows with d^2 / reach)."""
+    if spec != "auto":
+        raise ConfigError(f"learner.radius must be a number > 0 or 'auto', got {spec!r}")
+    from .babbling.workspace import chain_reach
+
+    return AUTO_RADIUS * chain_reach(plant)
 
 
 class _InternalView:

@@ -185,3 +185,122 @@ def test_output_directory_not_writable(capsys, tmp_path, ckpt):
         ro = tmp_path / "ro"
         ro.mkdir(mode=0o500)
         fails(capsys, T.main, [*TINY, "--out", ro], "is not writable")
+
+
+# -- issue 14: validation at the door ---------------------------------------------------------------
+def _chain(tmp_path, axis="0 0 1", origin="0.25 0 0", lower="-2", upper="2"):
+    """A 3-joint planar chain with one joint (j1) spoiled as asked."""
+    s = '<robot name="t"><link name="base"/><link name="l0"/><link name="l1"/><link name="l2"/><link name="tip"/>'
+    prev = "base"
+    for i in range(3):
+        ax, org, lo, hi = (axis, origin, lower, upper) if i == 1 else ("0 0 1", "0.25 0 0", "-2", "2")
+        s += (f'<joint name="j{i}" type="revolute"><parent link="{prev}"/><child link="l{i}"/><origin xyz="{org}"/>'
+              f'<axis xyz="{ax}"/><limit lower="{lo}" upper="{hi}" effort="1" velocity="1"/></joint>')
+        prev = f"l{i}"
+    s += f'<joint name="jt" type="fixed"><parent link="{prev}"/><child link="tip"/><origin xyz="0.25 0 0"/></joint></robot>'
+    p = tmp_path / "chain.urdf"
+    p.write_text(s)
+    return [p, "--ee", "tip", "--coords", "xy", *TINY, "--out", tmp_path / "run"]
+
+
+def test_urdf_axis_of_zero_length(capsys, tmp_path):
+    fails(capsys, T.main, _chain(tmp_path, axis="0 0 0"), "joint 'j1'", 'axis xyz="0 0 0"> has zero length')
+
+
+def test_urdf_non_finite_origin(capsys, tmp_path):
+    fails(capsys, T.main, _chain(tmp_path, origin="nan 0 0"), "joint 'j1'", "<origin> has NaN or inf")
+
+
+def test_urdf_non_finite_limit(capsys, tmp_path):
+    fails(capsys, T.main, _chain(tmp_path, upper="inf"), "joint 'j1'", "<limit upper> is inf")
+    fails(capsys, T.main, _chain(tmp_path, lower="nan"), "joint 'j1'", "<limit lower> is nan")
+
+
+def test_urdf_lower_above_upper(capsys, tmp_path):
+    fails(capsys, T.main, _chain(tmp_path, lower="1.5", upper="-1"), "joint 'j1'", "lower 1.5 > upper -1")
+
+
+@pytest.mark.parametrize("flag,value,words", [
+    ("--trials", "0", "--trials must be a whole number >= 1"),
+    ("--trials", "-3", "--trials must be a whole number >= 1"),
+    ("--movements", "-5", "--movements must be a whole number >= 1"),
+    ("--eval-every", "0", "--eval-every must be a whole number >= 1"),
+    ("--checkpoint-every", "0", "--checkpoint-every must be a whole number >= 1"),
+    ("--seed", "-1", "--seed must be a whole number >= 0"),
+    ("--lr", "nan", "--lr must be a finite number > 0"),
+    ("--lr", "inf", "--lr must be a finite number > 0"),
+    ("--lr", "-0.1", "--lr must be a finite number > 0"),
+])
+def test_numeric_flag_out_of_range(capsys, tmp_path, flag, value, words):
+    argv = ["--trials", "1", "--movements", "1", "--quiet", "--no-plots", "--out", tmp_path]
+    fails(capsys, T.main, [*argv, flag, value], words, value)
+    assert not (tmp_path / "metrics.csv").exists()                       # rejected before any work
+
+
+def test_preset_values_out_of_range(capsys, tmp_path):
+    p = tmp_path / "p.toml"
+    p.write_text('[run]\ntrials = 0\n')
+    fails(capsys, T.main, [p, "--quiet", "--out", tmp_path], "run.trials must be >= 1, got 0")
+    p.write_text('[babbling]\nlr = nan\n')
+    fails(capsys, T.main, [p, "--quiet", "--out", tmp_path], "babbling.lr must be a finite number")
+    p.write_text('[plant]\ntype = "planar"\ndof = 3\nhome = "bent"\n')
+    fails(capsys, T.main, [p, "--quiet", "--out", tmp_path], "plant.home must be", "auto, mid, zero", "'bent'")
+    p.write_text('[plant]\ntype = "planar"\ndof = 3\n[goals]\nauto = false\n')
+    fails(capsys, T.main, [p, "--quiet", "--out", tmp_path], "goals.auto must be true", "False")
+
+
+def test_negative_goal_values_without_equals(capsys, tmp_path):
+    args = T.parse_args([str(URDF5), "--ee", "tip", "--goals", "-0.3:0.3:3,0.1:0.7:3", "--home", "-1,.5,.5,.5,.5"])
+    assert args.goals == "-0.3:0.3:3,0.1:0.7:3" and args.home == "-1,.5,.5,.5,.5"
+    assert T.main([URDF5, "--ee", "tip", "--coords", "xy", "--goals", "-0.3:0.3:3,0.1:0.7:3", *TINY,
+                   "--out", tmp_path]) == 0
+    cfg = T.config_from_args(T.parse_args([str(URDF5), "--ee", "tip", "--goals", "-0.3:0.3:3,-0.7:-0.1:3"]))
+    assert cfg["goals"]["points"][0] == [-0.3, -0.7]
+
+
+def test_bad_home_flag(capsys, tmp_path):
+    base = [URDF5, "--ee", "tip", "--coords", "xy", *GRID, *TINY, "--out", tmp_path]
+    fails(capsys, T.main, [*base, "--home", "bent"], "--home 'bent'", "auto, mid, zero")
+    fails(capsys, T.main, [*base, "--home", "0,nan,0,0,0"], "--home", "finite")
+    fails(capsys, T.main, [*base, "--home", "0,0"], "home posture has 2 values", "5 action joints")
+
+
+def test_bad_auto_goals_size(capsys, tmp_path):
+    for spec in ("auto:0", "auto:-1", "auto:big", "auto:nan"):
+        fails(capsys, T.main, [URDF5, "--ee", "tip", "--coords", "xy", "--goals", spec, *TINY, "--out", tmp_path],
+              "auto:SIZE needs a box edge SIZE > 0")
+
+
+def test_goals_file_messages(capsys, tmp_path):
+    run = [URDF5, "--ee", "tip", "--coords", "xy", *TINY, "--out", tmp_path]
+    fails(capsys, T.main, [*run, "--goals", tmp_path / "absent.csv"], "goals file not found", "absent.csv")
+    fails(capsys, T.main, [*run, "--goals", "nofile"], "goals file not found: nofile")
+    (tmp_path / "empty.csv").write_text("# nothing here\n\n")
+    fails(capsys, T.main, [*run, "--goals", tmp_path / "empty.csv"], "empty.csv is empty", "one goal per row")
+    (tmp_path / "ragged.csv").write_text("0.3,0.1\n0.4,0.2,0.0\n")
+    fails(capsys, T.main, [*run, "--goals", tmp_path / "ragged.csv"], "line 2 has 3 values, the first goal has 2")
+    (tmp_path / "words.csv").write_text("0.3,0.1\nx,y\n")
+    fails(capsys, T.main, [*run, "--goals", tmp_path / "words.csv"], "line 2 is not numbers")
+    import numpy as np
+
+    np.save(tmp_path / "flat.npy", np.zeros(4))
+    fails(capsys, T.main, [*run, "--goals", tmp_path / "flat.npy"], "expected a (K, n) table", "shape (4,)")
+    (tmp_path / "wide.csv").write_text("0.3,0.1,0.0\n")
+    fails(capsys, T.main, [*run, "--goals", tmp_path / "wide.csv"], "goals have dimension (3,)", "observes 2")
+
+
+def test_bare_urdf_without_ee(capsys, tmp_path):
+    fails(capsys, T.main, [URDF5, *TINY, "--out", tmp_path], "needs --ee LINK", "--info")
+
+
+def test_quiet_hides_progress_but_not_the_summary(capsys, tmp_path):
+    import json
+
+    assert T.main(["--trials", "1", "--movements", "2", "--quiet", "--no-plots", "--out", tmp_path]) == 0
+    cap = capsys.readouterr()
+    assert cap.err == ""
+    assert json.loads(cap.out)["movements"] == 2
+    assert T.main(["--trials", "1", "--movements", "20", "--eval-every", "10", "--no-plots", "--out", tmp_path]) == 0
+    cap = capsys.readouterr()
+    assert "20/20" in cap.err and "mov/s" in cap.err and "median D^X" in cap.err      # tqdm: count, rate, D^X
+    assert json.loads(cap.out)["movements"] == 20

@@ -1,0 +1,75 @@
+"""`gbtorch info` / `train.py --info`: one screen with what gbtorch sees of a robot (issue 14)."""
+import re
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import train as T  # noqa: E402
+from gbtorch import config as C  # noqa: E402
+from gbtorch import info as I  # noqa: E402
+from gbtorch.babbling.workspace import chain_reach  # noqa: E402
+from tests.test_auto_home import straight_chain  # noqa: E402
+
+
+def _numbers(line: str) -> list[float]:
+    return [float(v) for v in re.findall(r"-?\d+(?:\.\d+)?(?:e-?\d+)?", line.split("=", 1)[-1].split(";")[0])]
+
+
+def test_info_shows_joints_home_effector_reach_and_goals(tmp_path, capsys):
+    p = tmp_path / "straight.urdf"
+    p.write_text(straight_chain())
+    assert I.main(["info", str(p), "--ee", "tip", "--coords", "xy"]) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    assert "links (6): base, l0, l1, l2, l3, tip" in out
+    assert "leaf links (effector candidates): tip" in out
+    joint_rows = [l for l in lines if l.startswith(" * j")]
+    assert len(joint_rows) == 4 and all("revolute   [-2, 2]  home" in l for l in joint_rows)
+    plant = C.build_plant({"urdf": str(p), "ee": "tip", "coords": "xy", "home": "auto"}, torch.float64)
+    fx = next(l for l in lines if l.startswith("f(q_home) = "))
+    assert _numbers(fx) == pytest.approx(plant.home_outcome().tolist(), abs=1e-4)
+    reach = next(l for l in lines if l.startswith("reach "))
+    assert float(reach.split(":")[1].split()[0]) == pytest.approx(chain_reach(plant), rel=1e-3)
+    goals = C.build_goals({"auto": True}, 2, "xy", torch.float64, plant=plant)
+    g = next(l for l in lines if l.startswith("goals (auto): "))
+    assert g.startswith(f"goals (auto): {goals.shape[0]} in the box")
+    assert "ur5" in out and "shipped robots (offline)" in out
+    assert len(lines) <= 40                                              # one screen
+
+
+def test_info_without_ee_lists_links_and_asks_for_it(tmp_path, capsys):
+    p = tmp_path / "straight.urdf"
+    p.write_text(straight_chain())
+    assert T.main([str(p), "--info"]) == 0
+    out = capsys.readouterr().out
+    assert "give --ee LINK" in out and "home" not in out.split("give --ee")[0].split("actuated")[1]
+    assert sum(l.startswith("   j") for l in out.splitlines()) == 4      # joints listed, none an action yet
+
+
+def test_info_lists_shipped_robots_and_rejects_unknown(capsys):
+    assert I.main(["info"]) == 0
+    out = capsys.readouterr().out
+    from gbtorch.plants.robots import ROBOTS
+
+    listed = set(re.findall(r"[a-z0-9_]+", out.split(":", 1)[1]))
+    assert set(ROBOTS) <= listed | {"pip", "install", "e", "robots", "not", "installed"}
+    assert I.main(["info", "no_such_robot"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: unknown robot 'no_such_robot'") and len(err.splitlines()) == 1
+
+
+def test_train_info_uses_the_flags(tmp_path, capsys):
+    p = tmp_path / "straight.urdf"
+    p.write_text(straight_chain())
+    assert T.main([str(p), "--ee", "tip", "--coords", "xy", "--home", "mid", "--goals", "auto:0.1", "--info"]) == 0
+    out = capsys.readouterr().out
+    assert "home (mid): [0, 0, 0, 0]" in out
+    assert "goals (auto): 25 in the box [0.9, -0.05] .. [1, 0.05]" not in out   # the stretched mid home ...
+    assert "not usable" in out or "goals (auto): 25" in out                    # ... is reported, never hidden
+    assert "conditioning sigma_min(J)/reach = 0.000" in out
+    assert not (tmp_path / "runs").exists()
