@@ -23,6 +23,7 @@ import signal
 import sys
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import torch
@@ -329,7 +330,18 @@ def write_plots(out: Path, plant, learner, goals, marks, dx, name: str = "", qui
         return []
 
 
+def _warning_line(message, category, filename, lineno, file=None, line=None):
+    """Warnings as one line `warning: ...` on stderr (no source path and code line)."""
+    print(f"warning: {message}", file=sys.stderr if file is None else file, flush=True)
+
+
 def main(argv=None) -> int:
+    with warnings.catch_warnings():
+        warnings.showwarning = _warning_line
+        return _main(argv)
+
+
+def _main(argv=None) -> int:
     args = parse_args(argv)
     try:
         check_flags(args)

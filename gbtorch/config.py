@@ -214,7 +214,7 @@ def build_goals(gcfg: dict, n: int, coords: str = "xyz", dtype=torch.float32, pl
         axes = [gcfg[c] for c in coords if c in gcfg]
         if len(axes) != len(coords):
             raise ConfigError(f"goals: give one value list per observed coordinate ({', '.join(coords)}), "
-                              "or points / file / box")
+                              "or points / file / box / auto")
         goals = grid_goals(*axes, dtype=dtype)
     if goals.dim() != 2 or goals.shape[1] != n:
         raise ConfigError(f"goals have dimension {tuple(goals.shape)[1:]} but the plant observes {n} coordinates")

@@ -88,7 +88,8 @@ def robot_lines(urdf: str, ee: str | None = None, home="auto", goals: dict | Non
     lines.append(f"home ({home if isinstance(home, str) else 'given'}): {_fmt(plant.joint_home)}")
     lines.append(f"f(q_home) = {_fmt(x)} m; conditioning sigma_min(J)/reach = "
                  f"{float(conditioning(plant, plant.home[None], reach)):.3f} (0 = singular)")
-    lines.append(f"reach (half the sampled workspace's largest extent): {reach:.4g} m")
+    lines.append(f"reach (half the sampled workspace's largest extent): {reach:.4g} m; LLM radius (auto) "
+                 f"{C.AUTO_RADIUS} x reach = {C.AUTO_RADIUS * reach:.4g} m")
     for w in caught:
         lines.append(f"warning: {w.message}")
     gcfg = goals or {"auto": True}

@@ -112,3 +112,14 @@ def test_bare_urdf_defaults_to_auto_home_and_goals(chain_urdf, tmp_path, capsys)
 
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["dx_final_median"] < 0.25 * s["dx0_median"]                  # it learns from the auto home
+
+
+def test_auto_llm_radius_scales_with_the_reach(chain_urdf, tmp_path):
+    """radius = "auto" is 0.1 m per metre of reach (the thesis's d = 0.1 m for a 1 m arm)."""
+    small = tmp_path / "small.urdf"
+    small.write_text(straight_chain(link=0.1))
+    for path, reach in ((chain_urdf, 1.0), (small, 0.4)):
+        plant = C.build_plant({"urdf": str(path), "ee": "tip", "coords": "xy", "home": "auto"}, D)
+        g = C.build_learner({"type": "llm", "radius": "auto"}, 2, plant, D)
+        assert g.radius == pytest.approx(0.1 * chain_reach(plant)) and g.radius == pytest.approx(0.1 * reach, rel=0.03)
+    assert C.build_learner({"type": "llm", "radius": 0.07}, 2, plant, D).radius == 0.07

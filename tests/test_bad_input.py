@@ -243,6 +243,10 @@ def test_preset_values_out_of_range(capsys, tmp_path):
     fails(capsys, T.main, [p, "--quiet", "--out", tmp_path], "run.trials must be >= 1, got 0")
     p.write_text('[babbling]\nlr = nan\n')
     fails(capsys, T.main, [p, "--quiet", "--out", tmp_path], "babbling.lr must be a finite number")
+    from gbtorch import config as C
+
+    with pytest.raises(C.ConfigError, match="babbling.sigma must be a finite number"):   # configs built in code
+        C.build_params({"sigma": float("inf")})
     p.write_text('[plant]\ntype = "planar"\ndof = 3\nhome = "bent"\n')
     fails(capsys, T.main, [p, "--quiet", "--out", tmp_path], "plant.home must be", "auto, mid, zero", "'bent'")
     p.write_text('[plant]\ntype = "planar"\ndof = 3\n[goals]\nauto = false\n')
@@ -304,3 +308,19 @@ def test_quiet_hides_progress_but_not_the_summary(capsys, tmp_path):
     cap = capsys.readouterr()
     assert "20/20" in cap.err and "mov/s" in cap.err and "median D^X" in cap.err      # tqdm: count, rate, D^X
     assert json.loads(cap.out)["movements"] == 20
+
+
+def test_bad_learner_radius(capsys, tmp_path):
+    p = tmp_path / "p.toml"
+    p.write_text('[plant]\ntype = "planar"\ndof = 3\n[goals]\nauto = true\n[learner]\nradius = "big"\n')
+    fails(capsys, T.main, [p, "--quiet", "--out", tmp_path], "learner.radius must be a number > 0 or 'auto'", "'big'")
+
+
+def test_home_on_a_limit_warns_in_one_line_and_runs(capsys, tmp_path):
+    argv = _chain(tmp_path, lower="0", upper="2")
+    assert T.main([*argv, "--home", "0.5,0,0.5", "--goals", "auto:0.05"]) == 0          # j1 on its lower limit
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["warning: home posture on or within 2% of a joint limit: j1=0 in [0, 2]; babbling cannot "
+                   "explore past a limit (try --home auto or [plant] home = \"auto\")"]
+    assert T.main([*argv, "--goals", "auto:0.05"]) == 0                      # auto home: no warning
+    assert capsys.readouterr().err == ""

@@ -35,6 +35,7 @@ def test_info_shows_joints_home_effector_reach_and_goals(tmp_path, capsys):
     assert _numbers(fx) == pytest.approx(plant.home_outcome().tolist(), abs=1e-4)
     reach = next(l for l in lines if l.startswith("reach "))
     assert float(reach.split(":")[1].split()[0]) == pytest.approx(chain_reach(plant), rel=1e-3)
+    assert float(reach.split("= ")[1].split()[0]) == pytest.approx(C.auto_radius(plant), rel=1e-3)
     goals = C.build_goals({"auto": True}, 2, "xy", torch.float64, plant=plant)
     g = next(l for l in lines if l.startswith("goals (auto): "))
     assert g.startswith(f"goals (auto): {goals.shape[0]} in the box")
@@ -69,7 +70,6 @@ def test_train_info_uses_the_flags(tmp_path, capsys):
     assert T.main([str(p), "--ee", "tip", "--coords", "xy", "--home", "mid", "--goals", "auto:0.1", "--info"]) == 0
     out = capsys.readouterr().out
     assert "home (mid): [0, 0, 0, 0]" in out
-    assert "goals (auto): 25 in the box [0.9, -0.05] .. [1, 0.05]" not in out   # the stretched mid home ...
-    assert "not usable" in out or "goals (auto): 25" in out                    # ... is reported, never hidden
-    assert "conditioning sigma_min(J)/reach = 0.000" in out
+    assert "f(q_home) = [1, 0] m; conditioning sigma_min(J)/reach = 0.000 (0 = singular)" in out   # stretched
+    assert "goals: not usable: auto goals: no box around the home effector [1.0, 0.0] is reachable" in out
     assert not (tmp_path / "runs").exists()
