@@ -39,6 +39,9 @@ def _stats(v: torch.Tensor) -> dict:
 def _goals_for(spec: str | None, ckpt: dict, plant, dtype) -> tuple[torch.Tensor | None, str]:
     if spec is None:
         return None, "training goals"
+    auto = C.parse_auto_goals(spec)
+    if auto is not None:       # the auto grid around the checkpoint's home effector (held out if SIZE differs)
+        return C.build_goals({"auto": auto}, plant.outcome_dim, C.coords_of(plant), dtype, plant=plant), spec
     goals = C.parse_goal_spec(spec, dtype)
     n = plant.outcome_dim
     if goals.dim() != 2 or goals.shape[1] != n:
@@ -153,7 +156,8 @@ def parse_args(argv=None):
     ap = argparse.ArgumentParser(prog="gbtorch-eval", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("checkpoint", help="checkpoint.pt (or the run directory holding it)")
-    ap.add_argument("--goals", help="goals file, or lo:hi:num per coordinate (default: the training goals)")
+    ap.add_argument("--goals", help="goals file, lo:hi:num per coordinate (negative values need no '='), or "
+                    "auto[:SIZE] around the home effector (default: the training goals)")
     ap.add_argument("--feedback", action="store_true", help="also report errors with the feedback controller (Sec. 7.3.2)")
     ap.add_argument("--alpha", type=float, default=0.02, help="feedback gain (default 0.02)")
     ap.add_argument("--steps", type=int, default=75, help="feedback steps (default 75: 15 s at 5 Hz)")
@@ -162,7 +166,7 @@ def parse_args(argv=None):
     ap.add_argument("--trial", type=int, default=0, help="trial drawn in the reach figure")
     ap.add_argument("--device", help="cpu or cuda (default: the checkpoint's)")
     ap.add_argument("--all-goals", action="store_true", help="list every goal in the table")
-    return ap.parse_args(argv)
+    return ap.parse_args(C.join_negative_values(sys.argv[1:] if argv is None else argv, ("--goals",)))
 
 
 def main(argv=None) -> int:

@@ -324,3 +324,12 @@ def test_home_on_a_limit_warns_in_one_line_and_runs(capsys, tmp_path):
                    "explore past a limit (try --home auto or [plant] home = \"auto\")"]
     assert T.main([*argv, "--goals", "auto:0.05"]) == 0                      # auto home: no warning
     assert capsys.readouterr().err == ""
+
+
+def test_eval_goals_auto_and_negative_values(capsys, ckpt):
+    import json
+
+    assert cli.main([str(ckpt), "--goals", "-0.3:0.3:3,0.1:0.7:3", "--json"]) == 0       # no '=' needed
+    assert json.loads(capsys.readouterr().out)["goals"]["count"] == 9
+    assert cli.main([str(ckpt), "--goals", "auto:0.1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["goals"]["count"] == 25                   # 5 x 5 around home
