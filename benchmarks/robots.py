@@ -76,6 +76,8 @@ def run_preset(name: str, trials: int, movements: int, seed: int = 0, auto: bool
     dx = torch.stack(curve)                                            # (R, B)
     res = {"preset": name, "m": plant.action_dim, "n": plant.outcome_dim, "goals": goals.shape[0],
            "trials": trials, "units": float(learner.count.float().mean()),
+           "cube": float((goals.max(0).values - goals.min(0).values).max()),
+           "radius": float(getattr(learner, "radius", float("nan"))),
            "dx_median": {r: float(dx[marks.index(r)].median()) for r in MARKS if r in marks},
            "dx_final_q90": float(dx[-1].quantile(0.9)),
            "S50": bootstrap_speed(marks, dx, 0.5), "S90": bootstrap_speed(marks, dx, 0.9),

@@ -5,6 +5,7 @@
     gbtorch info z1 --ee gripperStator        # + chosen home, f(q_home), reach, the auto goal box
     gbtorch info ur5 --ee tool0 --home zero   # the same for another home (auto, mid, zero or values)
     python train.py z1 --ee gripperStator --info   # the same from train.py (takes its --home/--goals too)
+    python -m gbtorch.info info z1 --ee gripperStator   # without the console script installed
 
 The numbers a new robot needs (where the effector is at home, how far the arm reaches, which goals are
 reachable) without training anything.
@@ -100,8 +101,10 @@ def robot_lines(urdf: str, ee: str | None = None, home="auto", goals: dict | Non
         return lines
     lo, hi = g.min(0).values, g.max(0).values
     kind = "auto" if "auto" in gcfg else "given"
-    size = f", edge {float((hi - lo).max()):.4g} m" + (f" (default {AUTO_FRACTION} x reach, shrunk until reachable)"
-                                                      if gcfg.get("auto") is True else "")
+    edge = float((hi - lo).max())
+    size = f", edge {edge:.4g} m"
+    if gcfg.get("auto") is True:
+        size += f" ({edge / reach:.3g} x reach; default {AUTO_FRACTION} x, shrunk by 0.8 while a goal is unreachable)"
     lines.append(f"goals ({kind}): {g.shape[0]} in the box {_fmt(lo)} .. {_fmt(hi)}{size}")
     return lines
 
