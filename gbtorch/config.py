@@ -115,8 +115,9 @@ def device_of(name: str) -> torch.device:
 
 def build_plant(pcfg: dict, dtype=torch.float32, goals=None, warn: bool = True):
     """[plant] -> Plant. plant.home may be a list or "auto" / "mid" / "zero" (gbtorch.plants.posture;
-    auto aims at `goals` when given); warns when a home joint is on or within 2% of a limit."""
-    from .plants.posture import HOME_CHOICES, choose_home, warn_near_limits
+    auto aims at `goals` when given); warns when a home joint is on or within 2% of a limit, and when
+    the home of a chain is (nearly) singular."""
+    from .plants.posture import HOME_CHOICES, choose_home, warn_near_limits, warn_singular
 
     home = pcfg.get("home")
     if isinstance(home, str):
@@ -143,6 +144,8 @@ def build_plant(pcfg: dict, dtype=torch.float32, goals=None, warn: bool = True):
     plant = _build_plant(pcfg, dtype)
     if warn:
         warn_near_limits(plant)
+        if pcfg.get("type", "urdf") in ("urdf", "planar"):     # kinematic chains (the BHA has its own home)
+            warn_singular(plant)
     return plant
 
 

@@ -123,3 +123,18 @@ def test_auto_llm_radius_scales_with_the_reach(chain_urdf, tmp_path):
         g = C.build_learner({"type": "llm", "radius": "auto"}, 2, plant, D)
         assert g.radius == pytest.approx(0.1 * chain_reach(plant)) and g.radius == pytest.approx(0.1 * reach, rel=0.03)
     assert C.build_learner({"type": "llm", "radius": 0.07}, 2, plant, D).radius == 0.07
+
+
+def test_singular_home_warns_and_auto_home_does_not(chain_urdf):
+    import warnings
+
+    from gbtorch.plants.posture import SingularHomeWarning
+
+    pcfg = {"urdf": str(chain_urdf), "ee": "tip", "coords": "xy"}
+    with pytest.warns(SingularHomeWarning, match=r"nearly singular \(sigma_min\(J\) / reach = 0 < 0.02"):
+        plant = C.build_plant({**pcfg, "home": "zero"}, torch.float32)
+    assert plant.home.dtype == torch.float32 and plant._c0.dtype == torch.float32   # the check works on a copy
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                                   # any warning fails the test
+        C.build_plant({**pcfg, "home": "auto"}, torch.float32)
+        C.build_plant({**pcfg, "home": [0.3, 0.3, 0.3, 0.3]}, torch.float32)

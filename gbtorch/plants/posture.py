@@ -9,6 +9,7 @@ and, when goals are known, by the effector's distance to them, and keeps the bes
 """
 from __future__ import annotations
 
+import copy
 import math
 import warnings
 
@@ -19,8 +20,15 @@ LIMIT_MARGIN = 0.02       # a home joint within 2% of its range from a limit get
 SEARCH_MARGIN = 0.15      # auto home: every limited joint at least 15% of its range away from its limits
 
 
+SINGULAR = 0.02          # a home whose conditioning (sigma_min(J) / reach) is below this gets a warning
+
+
 class HomeNearLimitWarning(UserWarning):
     """A home joint sits on or next to its limit: babbling cannot explore past it."""
+
+
+class SingularHomeWarning(UserWarning):
+    """The home posture is (nearly) singular: the effector cannot move in some direction from there."""
 
 
 def position_jacobian(plant, q: torch.Tensor) -> torch.Tensor:
@@ -110,3 +118,18 @@ def warn_near_limits(plant, margin: float = LIMIT_MARGIN) -> list[int]:
         warnings.warn(f"home posture on or within {margin:.0%} of a joint limit: {what}; babbling cannot explore "
                       "past a limit (try --home auto or [plant] home = \"auto\")", HomeNearLimitWarning, stacklevel=2)
     return bad
+
+
+def warn_singular(plant, threshold: float = SINGULAR) -> float:
+    """Warn (SingularHomeWarning) when the home's position Jacobian is (nearly) singular, e.g. a stretched
+    arm; returns the conditioning sigma_min(J) / reach."""
+    from ..babbling.workspace import chain_reach
+
+    p64 = copy.deepcopy(plant).double() if plant.home.dtype != torch.float64 else plant   # never the caller's
+    reach = chain_reach(p64)
+    c = float(conditioning(p64, p64.home[None], reach)) if reach > 0 else 0.0
+    if c < threshold:
+        warnings.warn(f"home posture is nearly singular (sigma_min(J) / reach = {c:.3g} < {threshold}, e.g. a stretched "
+                      "arm): the effector cannot move in some direction from there (try --home auto)",
+                      SingularHomeWarning, stacklevel=2)
+    return c
