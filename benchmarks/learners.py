@@ -1,63 +1,121 @@
-"""Online goal babbling with each learner on the same planar task and budget (thesis Sec. 6.3 setup).
+"""Every learner in the same online loop (Algorithm 2) with its preset defaults: the learners table.
 
-    python benchmarks/learners.py [--trials 20] [--dofs 5 20] [--movements 1000]
+    python benchmarks/learners.py                                   # 20 trials x 3000 movements, all rows
+    python benchmarks/learners.py --robots planar5 --learners poly mlp --trials 10 --movements 1000
+    python benchmarks/learners.py --json out.json ...; python benchmarks/learners.py --merge a.json b.json
 
-Prints S50, S90 (movements to 0.1 D^X_0 for 50% / 90% of trials), final median D^X and trial-samples/s
-for llm / poly / mlp. Learning rates: llm eta = 0.1 (thesis); poly and mlp have no thesis value for the
-online loop, so each row states the rate used (--lr-poly, --lr-mlp).
+Rows: LLM with each rule, polynomial (recursive least squares), MLP (Adam on a replay) and the README's
+user network (`make_net` below, through Ensemble) x planar 5, planar 20 (robots/planar*.toml) and UR5
+(robots/ur5.toml). Columns: S50, S90 (movements until 50% / 90% of trials reach 0.1 D^X_0, thesis 6.13),
+median D^X at 100 / 1000 / 3000 movements on the training goals, median D^X on 400 held-out goals drawn
+uniformly in the training goals' bounding box, and trial-samples/s of the whole loop.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+import time
 from pathlib import Path
 
 import torch
+from torch import nn
 
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import Timer, planar_plant, run_curve, speeds  # noqa: E402
 
-from gbtorch.babbling.goals import planar_grid_goals  # noqa: E402
-from gbtorch.babbling.online import OnlineGoalBabbling, OnlineParams  # noqa: E402
-from gbtorch.babbling.perturbation import planar_sigma  # noqa: E402
-from gbtorch.config import build_learner  # noqa: E402
+from gbtorch import config as C  # noqa: E402
+from gbtorch.babbling.online import OnlineGoalBabbling  # noqa: E402
+from gbtorch.evaluate import bootstrap_speed, measures  # noqa: E402
+
+MARKS = (100, 1000, 3000)
+LEARNERS = {
+    "llm-local": {"type": "llm", "rule": "local"},
+    "llm-gradient": {"type": "llm", "rule": "gradient"},
+    "poly": {"type": "poly"},
+    "mlp": {"type": "mlp"},
+    "user-net": {"type": "learners:make_net"},
+}
+ROBOTS = ["planar5", "planar20", "ur5"]
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser()
+def make_net(n, m):
+    """The README's user network: an ordinary single-trial module."""
+    return nn.Sequential(nn.Linear(n, 64), nn.Tanh(), nn.Linear(64, m))
+
+
+def held_out(goals: torch.Tensor, count: int = 400, seed: int = 123) -> torch.Tensor:
+    """`count` goals uniform in the bounding box of the training goals (the same for every row)."""
+    lo, hi = goals.min(0).values, goals.max(0).values
+    u = torch.rand(count, goals.shape[1], generator=torch.Generator().manual_seed(seed), dtype=goals.dtype)
+    return lo + (hi - lo) * u
+
+
+def run(robot: str, name: str, trials: int, movements: int, seed: int = 0) -> dict:
+    cfg = C.load_preset(ROOT / "robots" / f"{robot}.toml")
+    plant = C.build_plant(cfg["plant"])
+    goals = C.build_goals(cfg["goals"], plant.outcome_dim, C.coords_of(plant), plant=plant)
+    learner = C.build_learner(LEARNERS[name], trials, plant)
+    loop = OnlineGoalBabbling(plant, learner, goals, C.build_params(cfg.get("babbling", {})), seed=seed)
+    evals = sorted({*range(0, min(movements, 300) + 1, 5), *range(0, movements + 1, 100),
+                    *(m for m in MARKS if m <= movements), movements})
+    marks, curve, busy = [], [], 0.0
+    for r in evals:
+        t0 = time.perf_counter()
+        loop.run_movements(r - loop.movements)
+        busy += time.perf_counter() - t0
+        curve.append(measures(plant, learner, goals)["dx"])
+        marks.append(r)
+    dx = torch.stack(curve)
+    return {"robot": robot, "learner": name, "trials": trials, "movements": movements,
+            "S50": bootstrap_speed(marks, dx, 0.5), "S90": bootstrap_speed(marks, dx, 0.9),
+            "dx0": float(dx[0].median()),
+            "dx": {r: float(dx[marks.index(r)].median()) for r in MARKS if r in marks},
+            "held_out": float(measures(plant, learner, held_out(goals))["dx"].median()),
+            "finite": all(bool(torch.isfinite(p).all()) for p in learner.parameters()),
+            "rate": loop.t * trials / busy}
+
+
+def table(results: list[dict]) -> str:
+    def mm(v):
+        return "-" if v is None else f"{1000 * v:.1f}"
+    rows = ["| robot | learner | S50 | S90 | D^X_100 mm | D^X_1000 mm | D^X_3000 mm | held-out mm | trial-samples/s |",
+            "|" + "---|" * 9]
+    for r in results:
+        d = {int(k): v for k, v in r["dx"].items()}
+        rows.append(f"| {r['robot']} | {r['learner']} | {r['S50']} | {r['S90']} | {mm(d.get(100))} | {mm(d.get(1000))} "
+                    f"| {mm(d.get(3000))} | {mm(r['held_out'])} | {r['rate']:,.0f} |")
+    return "\n".join(rows)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--robots", nargs="+", default=ROBOTS, choices=ROBOTS)
+    ap.add_argument("--learners", nargs="+", default=list(LEARNERS), choices=list(LEARNERS))
     ap.add_argument("--trials", type=int, default=20)
-    ap.add_argument("--dofs", type=int, nargs="+", default=[5, 20])
-    ap.add_argument("--movements", type=int, default=1000)
-    ap.add_argument("--lr-llm", type=float, default=0.1)
-    ap.add_argument("--lr-poly", type=float, default=0.1)
-    ap.add_argument("--lr-mlp", type=float, default=0.05)
-    ap.add_argument("--degree", type=int, default=3)
-    ap.add_argument("--hidden", type=int, default=32)
+    ap.add_argument("--movements", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", help="also write the rows to this JSON file (written after every row)")
+    ap.add_argument("--merge", nargs="+", metavar="JSON", help="print one table from earlier --json files")
     args = ap.parse_args(argv)
+    if args.merge:
+        print(table([r for f in args.merge for r in json.loads(Path(f).read_text())]))
+        return 0
     torch.set_num_threads(1)
-    learners = {"llm": ({"type": "llm"}, args.lr_llm),
-                "poly": ({"type": "poly", "degree": args.degree}, args.lr_poly),
-                "mlp": ({"type": "mlp", "hidden": [args.hidden]}, args.lr_mlp)}
-    print(f"# {args.trials} trials, {args.movements} movements each, planar arm, 5x5 goals")
-    head = f"{'m':>3} {'learner':>10} {'eta':>6} {'S50':>6} {'S90':>6} {'D^X final':>10} {'trial-samples/s':>16}"
-    print(head)
-    print("-" * len(head))
-    for m in args.dofs:
-        for name, (lcfg, lr) in learners.items():
-            plant = planar_plant(m)
-            s = planar_sigma(m)
-            g = build_learner(lcfg, args.trials, plant)
-            loop = OnlineGoalBabbling(plant, g, planar_grid_goals(), OnlineParams(sigma=s, sigma_delta=0.1 * s, lr=lr),
-                                      seed=args.seed)
-            with Timer() as tm:
-                marks, curve = run_curve(loop, args.movements, fine_until=200)
-            s50, s90 = speeds(marks, curve)
-            label = name if name != "poly" else f"poly(P={args.degree})"
-            label = label if name != "mlp" else f"mlp({args.hidden})"
-            print(f"{m:>3} {label:>10} {lr:>6} {str(s50):>6} {str(s90):>6} {float(curve[-1].median()):10.4f} "
-                  f"{loop.t * args.trials / tm.seconds:16,.0f}", flush=True)
+    print(f"# {args.trials} trials x {args.movements} movements per row, preset parameters, seed {args.seed}",
+          flush=True)
+    results = []
+    for robot in args.robots:
+        for name in args.learners:
+            t0 = time.time()
+            results.append(run(robot, name, args.trials, args.movements, args.seed))
+            print(f"{robot} {name}: {time.time() - t0:.0f} s", file=sys.stderr, flush=True)
+            if args.json:
+                Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+    print(table(results))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

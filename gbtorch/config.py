@@ -386,7 +386,8 @@ def build_learner(lcfg: dict, trials: int, plant, dtype=torch.float32):
         return LocallyLinearMap(trials, n, m, plant.home, plant.home_outcome(), dtype=dtype,
                                 **pick("radius", "capacity", "max_units", "rule"))
     if kind == "poly":
-        return Polynomial(trials, n, m, home=plant.home, dtype=dtype, **pick("degree"))
+        kw = {"degree": 4, **pick("degree", "online", "forgetting", "prior")}   # degree 4: the measured online default
+        return Polynomial(trials, n, m, home=plant.home, dtype=dtype, **kw)
     if kind == "mlp":
         kw = _ensemble_keys(pick("hidden", "activation", "seed", "input_scale", "adam_lr", "replay", "batch"))
         if "hidden" in kw:

@@ -53,12 +53,17 @@ class Polynomial(Learner):
     Online (`learn`): online="rls" (default) is recursive least squares on the weighted action error,
     W_t = argmin Σ_i λ^(t−i) w_i ||q_i − Wᵀφ_i||² + λ^t prior⁻¹ ||W − W_0||² (λ = `forgetting`; samples with
     w = 0 change nothing), one O(p²) update per sample: k = w Pφ / (λ + w φᵀPφ), W += k eᵀ, P = (P − k φᵀP)/λ.
-    online="gradient" takes the plain gradient step with the loop's rate instead."""
+    online="gradient" takes the plain gradient step with the loop's rate instead. Defaults measured on the ch. 6
+    planar arm (m = 5, 10 trials, benchmarks/learners.py has the table): forgetting 0.9999 (a memory of ~400
+    movements, so the poor early data fade) and prior 100 (a weak pull to W_0); degree 4 is the online preset
+    default (config.py): S50 28 movements, median D^X 9 mm after 3000 (degree 3: 15 mm at 1000; degree 5
+    with forgetting 0.9995 diverged in some trials). Planar 20 DOF: 15.7 mm after 3000 (forgetting 0.99995:
+    10.6 mm there but 10.9 mm on m = 5)."""
 
     exact_fit = True
 
     def __init__(self, trials: int, in_dim: int, out_dim: int, degree: int = 3, home=None, online: str = "rls",
-                 forgetting: float = 1.0, prior: float = 1.0, dtype=torch.float32):
+                 forgetting: float = 0.9999, prior: float = 100.0, dtype=torch.float32):
         super().__init__(trials, in_dim, out_dim)
         if online not in ("rls", "gradient"):
             raise ValueError(f"polynomial online rule must be 'rls' or 'gradient', got {online!r}")
