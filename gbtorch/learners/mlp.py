@@ -30,7 +30,7 @@ class MLP(Ensemble):
     """B independent tanh (or relu, ...) networks with hidden widths `hidden`."""
 
     def __init__(self, trials: int, in_dim: int, out_dim: int, hidden=(64, 64), activation: str = "tanh",
-                 home=None, x_home=None, input_scale: float = 0.25, lr: float = 3e-3, lr_decay: float | None = None,
+                 home=None, x_home=None, input_scale: float = 0.25, lr: float = 3e-3, lr_decay: float | None = 5000.0,
                  replay: int = 2000, batch: int = 64, seed: int = 0, dtype=torch.float32):
         hidden = tuple(int(h) for h in hidden)
         if activation not in ACTIVATIONS:
