@@ -60,6 +60,8 @@ def parse_args(argv=None):
     ap.add_argument("--resume", metavar="CHECKPOINT", help="continue the run saved in CHECKPOINT (file or its directory)")
     ap.add_argument("--checkpoint-every", type=int, metavar="N", help="also write checkpoint.pt every N movements")
     ap.add_argument("--no-plots", action="store_true", help="do not write the figures")
+    ap.add_argument("--tensorboard", metavar="DIR", help="also log the learning curve to TensorBoard in DIR "
+                    "(needs the tensorboard package)")
     return ap.parse_args(argv)
 
 
@@ -175,10 +177,18 @@ class StopSignals:
 
 
 def train(cfg: dict, out: Path, quiet: bool = False, *, resume=None, checkpoint_every: int | None = None,
-          plots: bool = True, stop=None) -> dict:
+          plots: bool = True, stop=None, tensorboard=None) -> dict:
     """Build everything from cfg (or continue `resume`, a checkpoint dict or path), run the loop with
-    periodic evaluation, write the outputs. `stop(loop) -> bool` is checked after every sample (tests)."""
+    periodic evaluation, write the outputs. `stop(loop) -> bool` is checked after every sample (tests).
+    `tensorboard`: a directory that receives the learning curve as TensorBoard scalars (gbtorch.tblog)."""
     out = Path(out)
+    if tensorboard is not None:
+        from gbtorch import tblog
+
+        try:
+            tblog.CurveLogger.check()
+        except ImportError as e:
+            raise C.ConfigError(str(e)) from None
     check_writable(out)
     run = C.run_settings(cfg)
     dtype, device = C.dtype_of(run["dtype"]), C.device_of(run["device"])
@@ -204,6 +214,8 @@ def train(cfg: dict, out: Path, quiet: bool = False, *, resume=None, checkpoint_
     marks = list(history.get("marks", []))
     seconds0 = float(history.get("seconds", 0.0))
     progress = Progress(total, quiet, loop.movements)
+    tb = tblog.CurveLogger(tensorboard, learner.trials, purge_step=loop.movements + 1 if rows else None) \
+        if tensorboard is not None else None
 
     def evaluate(into_rows, into_curve, into_marks):
         m = measures(plant, learner, goals)
@@ -213,6 +225,8 @@ def train(cfg: dict, out: Path, quiet: bool = False, *, resume=None, checkpoint_
         into_curve.append(m["dx"].cpu())
         into_marks.append(loop.movements)
         progress.show(loop.movements, q[2])
+        if tb is not None and into_rows is rows:
+            tb.log(loop.movements, loop.t, rows[-1], learner)
 
     def hist() -> dict:
         return {"rows": rows, "marks": marks, "curve": torch.stack(curve) if curve else torch.zeros(0),
@@ -241,6 +255,8 @@ def train(cfg: dict, out: Path, quiet: bool = False, *, resume=None, checkpoint_
                     break
         except KeyboardInterrupt:
             interrupted, hard = "SIGINT", True
+    if tb is not None:
+        tb.close()
     # what the run reached: an extra evaluation where it stopped off the schedule (not kept in the history)
     out_rows, out_curve, out_marks = list(rows), list(curve), list(marks)
     if interrupted and not hard and loop.t != t_eval:
@@ -302,7 +318,7 @@ def main(argv=None) -> int:
             out = Path(args.out or "runs/latest")
         torch.set_num_threads(max(1, torch.get_num_threads()))
         summary = train(cfg, out, args.quiet, resume=ckpt, checkpoint_every=args.checkpoint_every,
-                        plots=not args.no_plots)
+                        plots=not args.no_plots, tensorboard=args.tensorboard)
     except (C.ConfigError, CheckpointError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
