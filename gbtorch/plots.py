@@ -186,3 +186,84 @@ def reach_figures(plant, learner, goals, out_dir, trial: int = 0, title: str = "
     if n == 3:
         return [reach_3d(goals, x, out_dir / "reach_3d.png", title=f"{label}: targets vs reached")]
     return []
+
+
+# -- sweeps (gbtorch.sweep) ---------------------------------------------------------------------------
+def _groups(rows, x: str, others: list) -> dict:
+    """{label of the other parameters: {x value: [rows (one per seed)]}}, in row order."""
+    out = {}
+    for r in rows:
+        label = ", ".join(f"{k}={r.get(k)}" for k in others) or "all"
+        out.setdefault(label, {}).setdefault(r["m"] if x == "m" else r[x], []).append(r)
+    return out
+
+
+def _median(vals):
+    import numpy as np
+
+    vals = [v for v in vals if v is not None and v == v]
+    return float(np.median(vals)) if vals else float("nan")
+
+
+def sweep_figures(rows, curves: dict, x: str, others: list, out_dir, title: str = "") -> list[Path]:
+    """A sweep's figures in the thesis's style (Fig. 6.5, 6.9); rows are sweep.csv rows (seeds: median over them).
+    - sweep_speed.png: S(Q, 0.1 D0) for Q = 10/25/50/75/90 % against x, one panel per value of the other parameters
+    - sweep_final.png: final median D^X and D^home against x, one line per value of the other parameters
+    - sweep_curves.png: every cell's median D^X over movements (curves: {cell: (movements, medians)})"""
+    import numpy as np
+
+    out_dir = Path(out_dir)
+    groups = _groups(rows, x, [k for k in others if k != "seed"])
+    xs_all = sorted({v for g in groups.values() for v in g})
+    log_x = all(isinstance(v, (int, float)) and v > 0 for v in xs_all) and \
+        len(xs_all) > 2 and max(xs_all) / min(xs_all) >= 20
+    files = []
+    fig = _figure(4.2 * len(groups), 4.0)
+    for i, (label, g) in enumerate(groups.items()):
+        ax = fig.add_subplot(1, len(groups), i + 1)
+        xs = sorted(g)
+        for q, shade in zip((10, 25, 50, 75, 90), (0.35, 0.5, 0.75, 0.5, 0.35)):
+            ys = [_median([r.get(f"S{q}") for r in g[v]]) for v in xs]
+            ax.plot(xs, ys, marker="o", color="tab:blue", alpha=shade + 0.2, lw=2.2 if q == 50 else 1.2,
+                    ls="-" if q == 50 else "--", label=f"Q = {q}%")
+        if log_x:
+            ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(x)
+        ax.set_ylabel("S(Q, 0.1 D0) [movements]")
+        ax.set_title(label, fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+        if i == 0:
+            ax.legend(fontsize=7)
+    fig.suptitle(f"{title}: bootstrapping speed (missing points: not reached)", fontsize=10)
+    files.append(_save(fig, out_dir / "sweep_speed.png"))
+    fig = _figure(9.0, 4.0)
+    for j, (key, name) in enumerate((("dx_final_median", "final median $D^X$ [m]"),
+                                     ("home_final_median", "final median $D^{home}$ [m]"))):
+        ax = fig.add_subplot(1, 2, j + 1)
+        for label, g in groups.items():
+            xs = sorted(g)
+            ax.plot(xs, [_median([r.get(key) for r in g[v]]) for v in xs], "o-", label=label)
+        if log_x:
+            ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(x)
+        ax.set_ylabel(name)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{title}: accuracy at the end", fontsize=10)
+    files.append(_save(fig, out_dir / "sweep_final.png"))
+    fig = _figure(7.5, 5.0)
+    ax = fig.add_subplot()
+    for cell, (mv, med) in curves.items():
+        mv, med = np.asarray(mv, float), np.asarray(med, float)
+        ax.plot(np.maximum(mv, 1), med, lw=1.2, label=cell)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("movements r (0 drawn at 1)")
+    ax.set_ylabel("median $D^X_r$ [m]")
+    ax.set_title(f"{title}: median learning curves of all cells", fontsize=10)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=6, ncol=2 if len(curves) > 8 else 1)
+    files.append(_save(fig, out_dir / "sweep_curves.png"))
+    return files
