@@ -482,7 +482,8 @@ def run_sweep(spec: dict, address: str | None = None, max_concurrent: int | None
         env = {"env_vars": {"PYTHONPATH": pp, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}}
     old_term = signal.signal(signal.SIGTERM, signal.default_int_handler)  # as Ctrl-C until _fit's own handler
     try:
-        ray.init(address=address, runtime_env=env, include_dashboard=False, logging_level=logging.WARNING,
+        # "local": always a fresh instance here, never a cluster that `ray start` left registered on this machine
+        ray.init(address=address or "local", runtime_env=env, include_dashboard=False, logging_level=logging.WARNING,
                  log_to_driver=False, configure_logging=True)
     except (ConnectionError, RuntimeError, ValueError) as e:
         signal.signal(signal.SIGTERM, old_term)
