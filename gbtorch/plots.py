@@ -222,12 +222,12 @@ def sweep_figures(rows, curves: dict, x: str, others: list, out_dir, title: str 
     for i, (label, g) in enumerate(groups.items()):
         ax = fig.add_subplot(1, len(groups), i + 1)
         xs = sorted(g)
-        for q, shade in zip((10, 25, 50, 75, 90), (0.35, 0.5, 0.75, 0.5, 0.35)):
+        for q, color in zip((10, 25, 50, 75, 90), ("#9ecae1", "#4292c6", "#08306b", "#fd8d3c", "#a63603")):
             ys = [_median([r.get(f"S{q}") for r in g[v]]) for v in xs]
-            ax.plot(xs, ys, marker="o", color="tab:blue", alpha=shade + 0.2, lw=2.2 if q == 50 else 1.2,
-                    ls="-" if q == 50 else "--", label=f"Q = {q}%")
+            ax.plot(xs, ys, marker="o", color=color, lw=2.2 if q == 50 else 1.2, label=f"Q = {q}%")
         if log_x:
             ax.set_xscale("log")
+            ax.set_xlim(min(xs_all) / 1.5, max(xs_all) * 1.5)  # grid values never reached stay on the axis
         ax.set_yscale("log")
         ax.set_xlabel(x)
         ax.set_ylabel("S(Q, 0.1 D0) [movements]")
@@ -239,7 +239,7 @@ def sweep_figures(rows, curves: dict, x: str, others: list, out_dir, title: str 
     files.append(_save(fig, out_dir / "sweep_speed.png"))
     fig = _figure(9.0, 4.0)
     for j, (key, name) in enumerate((("dx_final_median", "final median $D^X$ [m]"),
-                                     ("home_final_median", "final median $D^{home}$ [m]"))):
+                                     ("home_final_median", "final median $D^{home}$ [rad]"))):
         ax = fig.add_subplot(1, 2, j + 1)
         for label, g in groups.items():
             xs = sorted(g)

@@ -538,8 +538,9 @@ def _fit(spec, ray, tune, max_concurrent, plots, quiet) -> int:
     old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     for s in old:
         signal.signal(s, on_signal)
+    results = None
     try:
-        tuner.fit()
+        results = tuner.fit()
     except KeyboardInterrupt:
         pass
     finally:
@@ -551,6 +552,13 @@ def _fit(spec, ray, tune, max_concurrent, plots, quiet) -> int:
     finished = [r for r in rows if r is not None]
     write_csv(out / "sweep.csv", finished, spec)
     missing = [i for i, r in zip(ids, rows) if r is None]
+    if missing and not got and results is not None:  # not our signal: cells that raised (a bug, a lost worker)
+        for r in results:
+            if r.error is not None:
+                print(f"error: a cell failed: {str(r.error).strip().splitlines()[-1][:300]}", file=sys.stderr)
+        print(f"sweep: {len(missing)}/{len(cells)} cells failed ({out / 'sweep.csv'} has the others); fix the cause "
+              f"and re-run the same command to retry them", file=sys.stderr)
+        return 1
     if missing:
         print(f"sweep interrupted: {len(finished)}/{len(cells)} cells finished ({out / 'sweep.csv'} has those); "
               f"re-run the same command to resume", file=sys.stderr)

@@ -2,7 +2,7 @@
 
 Tags, all at global step = movements r:
   dx/median, dx/q10, dx/q25, dx/q75, dx/q90, dx/mean   D^X (5.14) over trials [m]
-  home/median                                          D^home over trials [m]
+  home/median                                          D^home over trials (joint space, rad)
   units/median                                         LLM units per trial (learners with a `count` buffer)
   speed/samples_per_s                                  trial-samples per second since the last evaluation
 

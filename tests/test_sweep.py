@@ -212,3 +212,34 @@ def test_cell_row_speeds_and_quantiles(tmp_path):
     assert row["units_final_median"] == float(load_checkpoint(d / "checkpoint.pt")["learner_state"]["count"]
                                               .float().median())
     assert torch.isfinite(curve).all()
+
+
+def test_failing_cell_is_reported_not_called_an_interruption(tmp_path):
+    """A cell that raises (here the LLM outgrows max_units) fails the sweep with exit 1, naming the error; the other
+    cell is in sweep.csv."""
+    pytest.importorskip("ray")
+    text = SWEEP.replace('preset = ["planar2", "planar5"]\n', "").replace("babbling.lr = [0.1, 0.5]",
+                                                                          "learner.max_units = [1, 64]")
+    text = text.replace('preset = "planar5"', 'preset = "planar5"\n').replace("[grid]", "[grid]\nlearner.capacity = [1]")
+    out = tmp_path / "out"
+    p = run_sweep(sweep_file(tmp_path, text), "--out", out, "--movements", "2", "--max-concurrent", "2")
+    _, err = p.communicate(timeout=180)
+    assert p.returncode == 1, err
+    assert "error: a cell failed: " in err and "max_units=1" in err, err
+    assert "1/2 cells failed" in err and "interrupted" not in err, err
+    assert [r["cell"] for r in read_csv(out / "sweep.csv")] == ["learner.capacity=1,learner.max_units=64,seed=0"]
+
+
+def test_sweep_figures_written_with_unreached_cells(tmp_path):
+    """The three figures are written, also where a grid value never reached 0.1 D0 (its S(Q) empty)."""
+    pytest.importorskip("matplotlib")
+    from gbtorch import plots
+
+    rows = [{"cell": f"c{i}", "preset": p, "babbling.lr": lr, "m": m, "dx_final_median": 0.01 / lr ** 0.2,
+             "home_final_median": 1.0 + lr, **{f"S{q}": None if lr < 0.01 else int(q / lr) for q in (10, 25, 50, 75, 90)}}
+            for i, (p, m, lr) in enumerate((p, m, lr) for p, m in (("planar5", 5), ("planar20", 20))
+                                           for lr in (0.001, 0.01, 0.1))]
+    curves = {r["cell"]: ([0, 10, 100], [0.4, 0.1, r["dx_final_median"]]) for r in rows}
+    files = plots.sweep_figures(rows, curves, "babbling.lr", ["preset"], tmp_path, title="t")
+    assert [f.name for f in files] == ["sweep_speed.png", "sweep_final.png", "sweep_curves.png"]
+    assert all(f.read_bytes()[:4] == b"\x89PNG" for f in files)
