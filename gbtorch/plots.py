@@ -221,14 +221,18 @@ def sweep_figures(rows, curves: dict, x: str, others: list, out_dir, title: str 
     fig = _figure(4.2 * len(groups), 4.0)
     for i, (label, g) in enumerate(groups.items()):
         ax = fig.add_subplot(1, len(groups), i + 1)
-        xs = sorted(g)
+        xs, reached = sorted(g), False
         for q, color in zip((10, 25, 50, 75, 90), ("#9ecae1", "#4292c6", "#08306b", "#fd8d3c", "#a63603")):
             ys = [_median([r.get(f"S{q}") for r in g[v]]) for v in xs]
+            reached |= any(y == y and y > 0 for y in ys)
             ax.plot(xs, ys, marker="o", color=color, lw=2.2 if q == 50 else 1.2, label=f"Q = {q}%")
         if log_x:
             ax.set_xscale("log")
             ax.set_xlim(min(xs_all) / 1.5, max(xs_all) * 1.5)  # grid values never reached stay on the axis
-        ax.set_yscale("log")
+        if reached:
+            ax.set_yscale("log")
+        else:
+            ax.text(0.5, 0.5, "0.1 D0 not reached", transform=ax.transAxes, ha="center")
         ax.set_xlabel(x)
         ax.set_ylabel("S(Q, 0.1 D0) [movements]")
         ax.set_title(label, fontsize=9)

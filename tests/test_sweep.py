@@ -231,12 +231,12 @@ def test_failing_cell_is_reported_not_called_an_interruption(tmp_path):
 
 
 def test_sweep_figures_written_with_unreached_cells(tmp_path):
-    """The three figures are written, also where a grid value never reached 0.1 D0 (its S(Q) empty)."""
+    """The three figures are written, also where a grid value, or a whole panel (m = 20), never reached 0.1 D0."""
     pytest.importorskip("matplotlib")
     from gbtorch import plots
 
     rows = [{"cell": f"c{i}", "preset": p, "babbling.lr": lr, "m": m, "dx_final_median": 0.01 / lr ** 0.2,
-             "home_final_median": 1.0 + lr, **{f"S{q}": None if lr < 0.01 else int(q / lr) for q in (10, 25, 50, 75, 90)}}
+             "home_final_median": 1.0 + lr, **{f"S{q}": None if lr < 0.01 or m == 20 else int(q / lr) for q in (10, 25, 50, 75, 90)}}
             for i, (p, m, lr) in enumerate((p, m, lr) for p, m in (("planar5", 5), ("planar20", 20))
                                            for lr in (0.001, 0.01, 0.1))]
     curves = {r["cell"]: ([0, 10, 100], [0.4, 0.1, r["dx_final_median"]]) for r in rows}
