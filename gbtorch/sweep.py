@@ -32,7 +32,6 @@ import csv
 import importlib.util
 import itertools
 import json
-import math
 import os
 import re
 import signal
