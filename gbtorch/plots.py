@@ -205,6 +205,14 @@ def _median(vals):
     return float(np.median(vals)) if vals else float("nan")
 
 
+def _grid_ticks(ax, values) -> None:
+    """Ticks at the swept values themselves (0.001, 0.01, ... or 2, 5, 10, ...), no minor labels."""
+    from matplotlib.ticker import NullFormatter
+
+    ax.set_xticks(list(values), [f"{v:g}" for v in values])
+    ax.xaxis.set_minor_formatter(NullFormatter())
+
+
 def sweep_figures(rows, curves: dict, x: str, others: list, out_dir, title: str = "") -> list[Path]:
     """A sweep's figures in the thesis's style (Fig. 6.5, 6.9); rows are sweep.csv rows (seeds: median over them).
     - sweep_speed.png: S(Q, 0.1 D0) for Q = 10/25/50/75/90 % against x, one panel per value of the other parameters
@@ -229,6 +237,7 @@ def sweep_figures(rows, curves: dict, x: str, others: list, out_dir, title: str 
         if log_x:
             ax.set_xscale("log")
             ax.set_xlim(min(xs_all) / 1.5, max(xs_all) * 1.5)  # grid values never reached stay on the axis
+            _grid_ticks(ax, xs_all)
         if reached:
             ax.set_yscale("log")
         else:
@@ -250,6 +259,7 @@ def sweep_figures(rows, curves: dict, x: str, others: list, out_dir, title: str 
             ax.plot(xs, [_median([r.get(key) for r in g[v]]) for v in xs], "o-", label=label)
         if log_x:
             ax.set_xscale("log")
+            _grid_ticks(ax, xs_all)
         ax.set_yscale("log")
         ax.set_xlabel(x)
         ax.set_ylabel(name)
