@@ -1,10 +1,12 @@
 """UrdfPlant: any chain of a URDF robot as a plant (effector position, chosen coordinates).
 
 The URDF is validated and read with yourdfpy (meshes never loaded). Forward kinematics has two
-backends: "pk" (pytorch-kinematics, the reference) and "fused" (default): every moving joint's
-transform is written as C0 + a(q) C1 + b(q) C2 with constant 4x4 matrices (Rodrigues for revolute,
-a = sin q, b = 1 - cos q; prismatic, a = q), all joints are built in one batched op and multiplied by
-a pairwise tree reduction, so a call costs O(log m) small ops instead of O(m) pytorch-kinematics ops.
+backends: "pk" (pytorch-kinematics, the reference) and "fused" (default). The fused FK cuts the chain
+into groups of consecutive revolute joints about a common axis (a planar arm is one group; a 7-DOF arm
+with alternating axes has one joint per group) and writes each group's transform in closed form as
+constants times cos / sin of its cumulative joint angles (prismatic joints: times the joint value); the
+groups are multiplied by an elementwise pairwise tree product. So a call is about ten elementwise ops
+plus four per tree level, with no 4x4 batched matmul (slow for tiny matrices and B-dependent).
 Actions may be any list of actuated joints of a tree; joints off the effector's branch are actions
 that change nothing (thesis Sec. 5.4.3). Mimic joints follow their master as the URDF says.
 """
@@ -116,45 +118,108 @@ def branch(robot, ee_link: str, source: str = "URDF"):
     return chain[::-1]
 
 
-def _skew4(axis: np.ndarray) -> np.ndarray:
-    k = np.zeros((4, 4))
-    x, y, z = axis
-    k[:3, :3] = [[0, -z, y], [z, 0, -x], [-y, x, 0]]
-    return k
+def _unit(v) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
 
 
-def fused_constants(chain, index_of: dict):
-    """Per moving joint on the chain: (C0, C1, C2) stacked (J, 3, 4, 4), its type flag, source map and the
-    fixed end transform. `index_of(name)` -> (action index, multiplier, offset) for each moving joint."""
+def _skew(a: np.ndarray) -> np.ndarray:
+    x, y, z = a
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def _angle_about(axis: np.ndarray, R: np.ndarray, tol: float = 1e-9):
+    """alpha if the rotation R is Rot(axis, alpha) (Rodrigues), else None."""
+    u = np.cross(axis, np.eye(3)[int(np.argmin(np.abs(axis)))])
+    u /= np.linalg.norm(u)
+    Ru = R @ u
+    alpha = math.atan2(axis @ np.cross(u, Ru), u @ Ru)
+    K = _skew(axis)
+    ok = np.allclose(np.eye(3) + math.sin(alpha) * K + (1 - math.cos(alpha)) * K @ K, R, atol=tol, rtol=0)
+    return alpha if ok else None
+
+
+def joint_groups(chain, index_of):
+    """The chain Pre_1 M_1(theta_1) ... Pre_J M_J(theta_J) End cut into groups of consecutive revolute joints
+    with a common axis a whose origins in between rotate only about a (a planar arm is one group).
+
+    Within a group, Pre_k = Trans(t_k) Rot(a, alpha_k) for k > first, and Rot(a, u) Trans(t) = Trans(R(a, u) t)
+    Rot(a, u) gives the closed form  Pre_first Trans(sum_k R(a, phi_{k-1}) t_k) Rot(a, phi_last)  with the
+    cumulative angles phi_k = phi_{k-1} + alpha_k + theta_k. Prismatic joints are groups of one.
+    Returns (groups, end): each group a dict(pre=4x4, axis, prismatic, joints=[(src, alpha, t_after)]), where
+    t_after is the translation up to the next joint of the group (None for the group's last joint), and
+    end the fixed transform after the last moving joint."""
     pre = np.eye(4)
-    consts, revolute, src = [], [], []
+    groups = []
     for j in chain:
         pre = pre @ (j.origin if j.origin is not None else np.eye(4))
         if j.type not in MOVING:
             continue
-        axis = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), dtype=float)
-        axis = axis / np.linalg.norm(axis)
-        if j.type == "prismatic":
-            t = np.zeros((4, 4))
-            t[:3, 3] = axis
-            consts.append(np.stack([pre, pre @ t, np.zeros((4, 4))]))
-            revolute.append(False)
+        axis = _unit(j.axis if j.axis is not None else (1.0, 0.0, 0.0))
+        prismatic = j.type == "prismatic"
+        last = groups[-1] if groups else None
+        alpha = None
+        if last is not None and not prismatic and not last["prismatic"] and np.allclose(axis, last["axis"], atol=1e-12):
+            alpha = _angle_about(axis, pre[:3, :3])
+        if alpha is None:
+            groups.append(dict(pre=pre, axis=axis, prismatic=prismatic, joints=[(index_of(j.name), 0.0)], after=[]))
         else:
-            k = _skew4(axis)
-            consts.append(np.stack([pre, pre @ k, pre @ k @ k]))
-            revolute.append(True)
-        src.append(index_of(j.name))
+            last["joints"].append((index_of(j.name), alpha))
+            last["after"].append(pre[:3, 3].copy())
         pre = np.eye(4)
-    return np.array(consts).reshape(-1, 3, 4, 4), revolute, src, pre
+    return groups, pre
+
+
+def group_constants(groups, end: np.ndarray, rows):
+    """Linear form of every group's transform in its features f = (cos phi_j, sin phi_j[, phi_j]) (j over the
+    group's joints, padded to Jmax): T_g = const_g + sum_f coef_g[:, f] f (flattened 4x4, entries `rows`).
+    The last group carries the effector point as its translation and zero rotation, so the product of all
+    groups has the effector position as its translation column. Returns const (G, R), coef (G, R, F)."""
+    jmax = max(len(g["joints"]) for g in groups)
+    prismatic = any(g["prismatic"] for g in groups)
+    F = (3 if prismatic else 2) * jmax
+    G = len(groups)
+    const = np.zeros((G, 4, 4))
+    coef = np.zeros((G, 4, 4, F))
+    e_pt = end[:3, 3]
+    for gi, g in enumerate(groups):
+        Rp, tp, a = g["pre"][:3, :3], g["pre"][:3, 3], g["axis"]
+        is_last = gi == G - 1
+        const[gi, 3, 3] = 1.0
+        const[gi, :3, 3] = tp
+        nj = len(g["joints"])
+        if g["prismatic"]:                                   # Pre Trans(a theta) [End]
+            if not is_last:
+                const[gi, :3, :3] = Rp
+            else:
+                const[gi, :3, 3] += Rp @ e_pt
+            coef[gi, :3, 3, 2 * jmax] = Rp @ a
+            continue
+        aa = np.outer(a, a)
+        if not is_last:                                      # Rp R(a, phi_last) = Rp (aa^T + cos (I - aa^T) + sin [a]x)
+            const[gi, :3, :3] = Rp @ aa
+            coef[gi, :3, :3, nj - 1] = Rp @ (np.eye(3) - aa)
+            coef[gi, :3, :3, jmax + nj - 1] = Rp @ _skew(a)
+        after = list(g["after"]) + [e_pt if is_last else np.zeros(3)]
+        for k, s in enumerate(after):                        # Rp R(a, phi_k) s, Rodrigues
+            par = (a @ s) * a
+            const[gi, :3, 3] += Rp @ par
+            coef[gi, :3, 3, k] = Rp @ (s - par)
+            coef[gi, :3, 3, jmax + k] = Rp @ np.cross(a, s)
+    const = const.reshape(G, 16)[:, rows]
+    coef = coef.reshape(G, 16, F)[:, rows]
+    return const, coef, jmax, prismatic
 
 
 def tree_product(t: torch.Tensor) -> torch.Tensor:
-    """Ordered product T_1 ... T_J of 4x4 transforms (N, J, 4, 4), J a power of two, by pairwise
-    reduction: log2 J batched matmuls. torch multiplies such small matrices with its plain per-matrix
-    loop, so each trial's result is the same bits whatever N is (tests/test_planar_urdf.py checks)."""
-    while t.shape[1] > 1:
-        t = t[:, 0::2] @ t[:, 1::2]
-    return t[:, 0]
+    """Ordered product T_1 ... T_G of 4x4 transforms stored components first and batch last, (4, 4, G, N),
+    G a power of two, by pairwise reduction written elementwise: per level one broadcast product A_ik B_kj
+    and a sum over k, an outer axis above long contiguous rows of N (a sum over a tiny innermost axis or a
+    batched matmul of 4x4 matrices is 10-50x slower on CPU). No matmul, so each trial's result is the same
+    bits whatever N is (tests/test_planar_urdf.py). Returns (4, 4, N)."""
+    while t.shape[2] > 1:
+        t = (t[:, :, None, 0::2] * t[None, :, :, 1::2]).sum(1)
+    return t[:, :, 0]
 
 
 class UrdfPlant(Plant):
@@ -248,35 +313,10 @@ class UrdfPlant(Plant):
                 j = jmap[j.mimic.joint]
             return (joints.index(j.name) if j.name in joints else -1, mult, off)
 
-        consts, revolute, src, end = fused_constants(chain, index_of)
+        groups, end = joint_groups(chain, index_of)
         self._branch_names = [j.name for j in chain if j.type in MOVING]
-        nj = len(src)
-        sel = torch.zeros(len(joints), nj, dtype=dtype)
-        offset = torch.zeros(nj, dtype=dtype)
-        for k, (a, mult, off) in enumerate(src):
-            if a >= 0:
-                sel[a, k] = mult
-            offset[k] = off
-        # (J', 4, 4) constants, J' = next power of two, padded with identity joints (C0 = I, rest 0).
-        jp = 1 << max(0, (nj - 1).bit_length())
-        c = np.zeros((4, jp, 4, 4))
-        c[0, :, :, :] = np.eye(4)
-        for k in range(nj):
-            c[0, k] = consts[k, 0]
-            c[1 if revolute[k] else 3, k] = consts[k, 1]
-            c[2, k] = consts[k, 2] if revolute[k] else 0.0
-        c = torch.as_tensor(c, dtype=dtype)                                            # (4, J', 4, 4)
-        sel = torch.cat((sel, torch.zeros(len(joints), jp - nj, dtype=dtype)), 1)
-        offset = torch.cat((offset, torch.zeros(jp - nj, dtype=dtype)))
-        offset = offset + self._centre @ sel          # normalised actions: theta = (centre + half a) sel + offset
-        sel = self._half[:, None] * sel
-        self.register_buffer("_sel", sel)            # joint values on the branch = q @ sel + offset
-        self.register_buffer("_offset", offset)
-        for i in range(4):
-            self.register_buffer(f"_c{i}", c[i].contiguous())
-        self._has_prismatic = not all(revolute)
-        self._nj = nj
-        self.register_buffer("_end", torch.as_tensor(end[:, 3], dtype=dtype))  # effector point in the last frame
+        self._nj = len(self._branch_names)
+        self._build_fused(groups, end, len(joints), dtype)
         self._kin_text = kin
         self._pk = None
         if backend not in ("fused", "pk"):
@@ -292,9 +332,59 @@ class UrdfPlant(Plant):
         order = [j for j in self._branch_names]
         self._pk_idx = [order.index(n) for n in chain.get_joint_parameter_names()]
 
+    # FK constants are derived from the URDF, never state: not in state_dict (persistent=False), and the
+    # buffers of the earlier 4x4 formulation that older checkpoints carry are dropped on load.
+    _LEGACY_KEYS = ("_sel", "_offset", "_c0", "_c1", "_c2", "_c3", "_end")
+
+    def _build_fused(self, groups, end, m: int, dtype) -> None:
+        """Constants of the fused FK: the padded joint-value map (actions -> theta + alpha per group slot,
+        normalisation folded in), the group constants (group_constants) and the branch-value map."""
+        G = len(groups)
+        rows = [4 * c + 3 for c in self._coord_idx] if G == 1 else list(range(16))
+        const, coef, jmax, prismatic = group_constants(groups, end, rows)
+        gp = 1 << max(0, (G - 1).bit_length()) if G > 1 else 1      # tree_product wants a power of two
+        if gp > G:                                                   # identity groups after the last
+            const = np.concatenate((const, np.tile(np.eye(4).reshape(1, 16), (gp - G, 1))))
+            coef = np.concatenate((coef, np.zeros((gp - G, *coef.shape[1:]))))
+        sel = np.zeros((m, gp * jmax))
+        offset = np.zeros(gp * jmax)
+        bsel, boff = np.zeros((m, self._nj)), np.zeros(self._nj)
+        i = 0
+        for gi, g in enumerate(groups):
+            for k, ((a, mult, off), alpha) in enumerate(g["joints"]):
+                col = gi * jmax + k
+                if a >= 0:
+                    sel[a, col] = bsel[a, i] = mult
+                offset[col], boff[i] = off + alpha, off
+                i += 1
+        centre, half = self._centre.double().numpy(), self._half.double().numpy()
+        offset, boff = offset + centre @ sel, boff + centre @ bsel      # theta = (centre + half a) sel + offset
+        sel, bsel = half[:, None] * sel, half[:, None] * bsel
+        as_t = lambda v: torch.as_tensor(v, dtype=dtype)  # noqa: E731
+        if gp > 1:               # components first, batch last: const (16, G, 1), coef (16, G, F, 1)
+            const, coef = const.T[:, :, None], coef.transpose(1, 0, 2)[..., None]
+            sel, offset = sel.T, offset[:, None]                     # theta^T = sel^T q^T + offset, (G Jmax, N)
+        # the common planar case: theta = q itself, no matmul
+        self._theta_is_q = sel.shape == (m, m) and np.array_equal(sel, np.eye(m)) and not offset.any()
+        self.register_buffer("_fk_sel", as_t(sel), persistent=False)
+        self.register_buffer("_fk_offset", as_t(offset), persistent=False)
+        self.register_buffer("_fk_const", as_t(const), persistent=False)          # (G', R)
+        self.register_buffer("_fk_coef", as_t(coef), persistent=False)            # (G', R, F)
+        self.register_buffer("_branch_sel", as_t(bsel), persistent=False)
+        self.register_buffer("_branch_offset", as_t(boff), persistent=False)
+        # one-joint groups: the coefficients feature first, (F, 16, G, 1), so each addcmul takes coef[i]
+        self.register_buffer("_fk_coef_f", self._fk_coef.movedim(2, 0).contiguous(), persistent=False)
+        self._groups, self._jmax, self._fk_prismatic = gp, jmax, prismatic
+        self._fk_has_offset = bool(offset.any())
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        for k in self._LEGACY_KEYS:
+            state_dict.pop(prefix + k, None)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
     def branch_values(self, q: torch.Tensor) -> torch.Tensor:
-        """Values of the moving joints on the effector's branch, (..., J)."""
-        return q @ self._sel + self._offset
+        """Values of the moving joints on the effector's branch in chain order, (..., J)."""
+        return q @ self._branch_sel + self._branch_offset
 
     @property
     def off_branch(self) -> list[int]:
@@ -312,21 +402,41 @@ class UrdfPlant(Plant):
         return (theta - self._centre) / self._half if self.normalize else theta
 
     def forward(self, q: torch.Tensor) -> torch.Tensor:
+        """Effector coordinates (..., n) for actions (..., m): group transforms in closed form from cumulative
+        angles (joint_groups, group_constants), multiplied by tree_product when there is more than one group.
+        Joint values are q @ sel + offset with one product per entry (exact, so no B-dependent rounding)."""
         if self.backend == "pk":
             return self._forward_pk(q)
-        th = self.branch_values(q)                               # (..., J)
-        batch = th.shape[:-1]
-        th = th.reshape(-1, th.shape[-1], 1, 1)                  # (N, J, 1, 1)
-        t = self._c0 + torch.sin(th) * self._c1 + (1 - torch.cos(th)) * self._c2   # (N, J, 4, 4)
-        if self._has_prismatic:
-            t = t + th * self._c3
-        p = tree_product(t) @ self._end                          # (N, 4)
-        return p[:, self._coord_idx].reshape(*batch, len(self._coord_idx))
+        batch, n = q.shape[:-1], len(self._coord_idx)
+        if q.dim() != 2:
+            q = q.reshape(-1, q.shape[-1])
+        if self._groups == 1:            # one group (planar arms): rows are the observed coordinates, (N, 1, R, F)
+            th = q if self._theta_is_q else q @ self._fk_sel + self._fk_offset
+            phi = th.reshape(-1, 1, self._jmax).cumsum(-1)                          # phi_k (N, 1, Jmax)
+            feats = (phi.cos(), phi.sin(), phi) if self._fk_prismatic else (phi.cos(), phi.sin())
+            t = (torch.cat(feats, -1).unsqueeze(-2) * self._fk_coef).sum(-1) + self._fk_const
+            return t.reshape(*batch, n)
+        th = torch.mm(self._fk_sel, q.t())
+        if self._fk_has_offset:
+            th = th + self._fk_offset                                              # (G Jmax, N)
+        if self._jmax == 1:              # const + sum_f coef_f feat_f, one addcmul per feature: (16, G, N)
+            feats = (th.cos(), th.sin(), th) if self._fk_prismatic else (th.cos(), th.sin())
+            c = self._fk_coef_f
+            t = torch.addcmul(self._fk_const, c[0], feats[0])
+            for i in range(1, len(feats)):
+                t = t.addcmul_(c[i], feats[i])
+        else:                            # features (G, F, N), summed over the middle F axis
+            phi = th.reshape(self._groups, self._jmax, -1).cumsum(1)
+            feats = (phi.cos(), phi.sin(), phi) if self._fk_prismatic else (phi.cos(), phi.sin())
+            t = (torch.cat(feats, 1) * self._fk_coef).sum(2) + self._fk_const
+        p = tree_product(t.reshape(4, 4, self._groups, -1))                          # (4, 4, N)
+        p = p[:3, 3] if self._coord_idx == [0, 1, 2] else p[self._coord_idx, 3]
+        return p.t().contiguous().reshape(*batch, n)
 
     def _forward_pk(self, q: torch.Tensor) -> torch.Tensor:
         th = self.branch_values(q)
         shape = th.shape[:-1]
-        th = th[..., : self._nj][..., self._pk_idx]
+        th = th[..., self._pk_idx]
         m = self._pk.forward_kinematics(th.reshape(-1, th.shape[-1])).get_matrix()
         return m[:, self._coord_idx, 3].reshape(*shape, len(self._coord_idx))
 
