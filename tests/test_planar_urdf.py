@@ -95,3 +95,29 @@ def test_fused_fk_of_a_trial_does_not_depend_on_batch_size():
     for n in (1, 3, 17):
         assert torch.equal(plant(q[:n]), full[:n])
     assert torch.equal(plant(q[40:41]), full[40:41])
+
+
+def test_parallel_axis_groups_with_rotated_origins_match_pk(tmp_path):
+    """Joints about a common axis whose origins also rotate about it form one closed-form group (the angle
+    alpha of each origin enters the cumulative angle); a mimic joint and a following y joint end the group."""
+    urdf = """<robot name="par">
+  <link name="base"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="l4"/><link name="l5"/><link name="ee"/>
+  <joint name="a" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.1" rpy="0.3 0 0"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="b" type="continuous"><parent link="l1"/><child link="l2"/><origin xyz="0.2 0.05 0.03" rpy="0 0 0.7"/>
+    <axis xyz="0 0 1"/></joint>
+  <joint name="c" type="continuous"><parent link="l2"/><child link="l3"/><origin xyz="0.15 0 -0.02" rpy="0 0 -0.3"/>
+    <axis xyz="0 0 1"/><mimic joint="b" multiplier="0.5" offset="0.1"/></joint>
+  <joint name="d" type="continuous"><parent link="l3"/><child link="l4"/><origin xyz="0.1 0 0"/><axis xyz="0 1 0"/></joint>
+  <joint name="e" type="continuous"><parent link="l4"/><child link="l5"/><origin xyz="0.1 0 0" rpy="0 0.4 0"/>
+    <axis xyz="0 1 0"/></joint>
+  <joint name="tool" type="fixed"><parent link="l5"/><child link="ee"/><origin xyz="0.05 0.02 0.07"/></joint>
+</robot>"""
+    f = tmp_path / "par.urdf"
+    f.write_text(urdf)
+    fused = UrdfPlant(f, "ee", dtype=torch.float64)
+    pk = UrdfPlant(f, "ee", dtype=torch.float64, backend="pk")
+    assert fused.joints == ["a", "b", "d", "e"] and fused._groups == 2 and fused._jmax == 3
+    q = torch.randn(40, 4, dtype=torch.float64, generator=torch.Generator().manual_seed(5)) * 2
+    assert (fused(q) - pk(q)).abs().max() < 1e-6
+    assert torch.equal(fused.float()(q.float()[7:8]), fused.float()(q.float())[7:8])
