@@ -60,6 +60,12 @@ class TrialRNG:
         return torch.stack(out).to(self.device)
 
     def _draw(self, stream: str, kind: str, t: int, shape) -> torch.Tensor:
+        block, off = self.chunk(stream, kind, t, shape)
+        return block[:, off]
+
+    def chunk(self, stream: str, kind: str, t: int, shape=()) -> tuple[torch.Tensor, int]:
+        """The (B, CHUNK, *shape) block of `kind` ("normal" or "uniform") draws that holds step t, and t's
+        index in it: a caller may transform a whole block once (e.g. scale it) instead of every step."""
         shape = tuple(shape)
         key = (stream, kind, shape)
         c, off = divmod(int(t), CHUNK)
@@ -67,7 +73,7 @@ class TrialRNG:
         if hit is None or hit[0] != c:
             hit = (c, self._block(stream, kind, c, shape, CHUNK))
             self._cache[key] = hit
-        return hit[1][:, off]
+        return hit[1], off
 
     def normal(self, stream: str, t: int, shape=()) -> torch.Tensor:
         """(B, *shape) standard normals for step t of `stream`."""

@@ -31,6 +31,7 @@ class LinearPerturbation:
                 for s, d in ((sigma_a, sigma_delta_a), (sigma_b, sigma_delta_b))]
         self.norm = torch.tensor([norm[0]] * n + [norm[1]], dtype=dt, device=rng.device).expand(m, n + 1).contiguous()
         self.ab = rng.once_normal("perturbation/init", (m, n + 1)) * self.sigma      # (6.9)
+        self._views = self._walk = None
 
     @property
     def A(self) -> torch.Tensor:
@@ -40,20 +41,35 @@ class LinearPerturbation:
     def b(self) -> torch.Tensor:
         return self.ab[..., self.n]
 
+    def _slices(self) -> list:
+        """[A[..., i] for each input coordinate i] + [b], (B, m) views into ab (updated in place by step)."""
+        ab = self.ab
+        if self._views is None or self._views[0] is not ab:
+            self._views = (ab, list(ab.unbind(-1)))
+        return self._views[1]
+
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        """E_t(x) for x (B, n) -> (B, m)."""
-        return (self.ab[..., : self.n] @ x.unsqueeze(-1)).squeeze(-1) + self.ab[..., self.n]
+        """E_t(x) = A x + b (6.8) for x (B, n) -> (B, m), one addcmul per coordinate (elementwise, so trial b's
+        numbers do not depend on B)."""
+        s = self._slices()
+        e = torch.addcmul(s[self.n], s[0], x[:, 0:1])
+        for i in range(1, self.n):
+            e.addcmul_(s[i], x[:, i:i + 1])
+        return e
 
     def step(self, t: int) -> None:
-        """(6.10, 6.11) with the normals of sample t."""
-        delta = self.rng.normal("perturbation/walk", t, (self.m, self.n + 1)) * self.sigma_delta
-        self.ab = self.norm * (self.ab + delta)
+        """(6.10, 6.11) with the normals of sample t, in place: e <- norm (e + sigma_delta N(0, 1)). The normals
+        come a chunk at a time (TrialRNG.chunk) and are scaled by sigma_delta once per chunk."""
+        block, off = self.rng.chunk("perturbation/walk", "normal", t, (self.m, self.n + 1))
+        if self._walk is None or self._walk[0] is not block:
+            self._walk = (block, block * self.sigma_delta)
+        self.ab.add_(self._walk[1][:, off]).mul_(self.norm)
 
     def state_dict(self) -> dict:
         return {"ab": self.ab.clone()}
 
     def load_state_dict(self, state: dict) -> None:
-        self.ab = state["ab"].to(self.ab)
+        self.ab = state["ab"].to(self.ab, copy=True)     # a copy: step() writes ab in place
 
 
 def planar_sigma(m: int, sigma_x: float = 0.05 * math.sqrt(3)) -> float:

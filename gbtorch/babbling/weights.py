@@ -33,10 +33,11 @@ def goal_babbling_weight(dx_star: torch.Tensor, dx: torch.Tensor, dq: torch.Tens
     Computed in one pass as w = 1/2 (||dx|| + <dx*, dx>/||dx*||) / ||dq|| (the product of 6.4 and 6.5
     written out), which is the loop's hot path; equal to direction_weight * efficiency_weight.
     """
-    ns = dx_star.norm(dim=-1)
-    nx = dx.norm(dim=-1)
-    nq = dq.norm(dim=-1)
-    along = (dx_star * dx).sum(-1) / ns                     # nx cos(angle); NaN where ns = 0, not used there
+    norm = torch.linalg.vector_norm                         # the C++ op directly (Tensor.norm adds Python layers)
+    ns = norm(dx_star, dim=-1)
+    nx = norm(dx, dim=-1)
+    nq = norm(dq, dim=-1)
+    along = torch.linalg.vecdot(dx_star, dx) / ns           # nx cos(angle); NaN where ns = 0, not used there
     use_dir = ns > 0 if goal_directed is None else (ns > 0) & goal_directed
     w = torch.where(use_dir, nx + along, nx + nx) / (nq + nq)
     # clamp: rounding can put cos below -1; nan_to_num: zero or non-finite motion (x/0, 0/0, NaN) gives 0

@@ -42,7 +42,7 @@ class LocallyLinearMap(Learner):
     def __init__(self, trials: int, in_dim: int, out_dim: int, home, x_home, radius: float = 0.1,
                  capacity: int = 64, max_units: int = 100_000, rule: str = "local", dtype=torch.float32):
         super().__init__(trials, in_dim, out_dim)
-        if rule not in ("local", "gradient"):
+        if rule not in self._ERRORS:
             raise ValueError(f"LLM rule must be 'local' or 'gradient', got {rule!r}")
         if radius <= 0:
             raise ValueError(f"LLM radius must be > 0, got {radius}")
@@ -54,6 +54,8 @@ class LocallyLinearMap(Learner):
         if home.numel() != out_dim or x_home.numel() != in_dim:
             raise ValueError(f"LLM: home has {home.numel()} values (want {out_dim}), x_home {x_home.numel()} (want {in_dim})")
         B, K = self.trials, max(1, int(capacity))
+        self._cache = {}
+        self.register_buffer("_zero", torch.zeros((), dtype=dtype), persistent=False)
         self.register_buffer("home", home.clone())
         self.register_buffer("x_home", x_home.clone())
         self.register_buffer("count", torch.ones(B, dtype=torch.long))
@@ -73,47 +75,83 @@ class LocallyLinearMap(Learner):
                 "radius": self.radius, "capacity": self.capacity, "max_units": self.max_units, "rule": self.rule}
 
     # -- evaluation -----------------------------------------------------------------------------
-    def _activations(self, x: torch.Tensor):
-        """x (B, N, n) -> scaled offsets z (B, N, K, n) and normalised responsibilities a (B, N, K)."""
-        z = (x.unsqueeze(2) - self.prototypes.unsqueeze(1)) / self.radius
-        return z, torch.softmax(-(z * z).sum(-1), dim=-1)
+    # Layout of the hot path: scaled offsets z are (B, N, n, K), coordinates before units, so every op runs
+    # over long contiguous rows of K and the sum over n is an outer reduction (a sum over a tiny innermost
+    # n is slow). One point per trial (the loop's case) keeps N = 1 and broadcasts against (B, m, K) without
+    # extra views. Derived tensors (prototypes as (B, 1, n, K), W's coordinate slices W[:, :, i]) are cached
+    # and rebuilt when a prototype is written (tensor version counter), W or o is replaced, or the module moves.
+    def _apply(self, fn, *args, **kwargs):
+        self._cache = {}
+        return super()._apply(fn, *args, **kwargs)
 
-    def _predict(self, z: torch.Tensor, a: torch.Tensor, W=None, o=None) -> torch.Tensor:
-        """sum_k a_k (W_k z_k + o_k); z (B, N, K, n), a (B, N, K) -> (B, N, m)."""
-        W = self.W if W is None else W
-        o = self.o if o is None else o
-        B, N, K, n = z.shape
-        az = (a.unsqueeze(-1) * z).transpose(2, 3).reshape(B, N, 1, n * K)
-        lin = (az * W.reshape(B, 1, self.out_dim, n * K)).sum(-1)
-        return lin + (a.unsqueeze(2) * o.unsqueeze(1)).sum(-1)
+    def _derived(self):
+        """(prototypes (B, 1, n, K), [W[:, :, i] (B, m, K)], o), cached until a prototype changes or W, o are
+        replaced. The W slices are views, shared only in no-grad mode (autograd forbids reusing no-grad views
+        of a tensor it tracks)."""
+        P, W, o = self._buffers["prototypes"], self._parameters["W"], self._parameters["o"]
+        c = self._cache.get("derived")
+        if c is None or c[0] is not P or c[1] != P._version or c[2] is not W or c[3] is not o:
+            c = (P, P._version, W, o, P.transpose(1, 2).unsqueeze(1).contiguous(), W.unbind(2))
+            self._cache["derived"] = c
+        return c[4], (W.unbind(2) if torch.is_grad_enabled() else c[5]), o
 
-    def _local(self, z: torch.Tensor, W=None, o=None) -> torch.Tensor:
-        """Local model outputs g_k = W_k z_k + o_k for z (B, K, n) -> (B, m, K), summed coordinate by
-        coordinate (n is small; a reduction over a tiny innermost axis is slow)."""
-        W = self.W if W is None else W
-        h = self.o if o is None else o
-        for i in range(self.in_dim):
-            h = torch.addcmul(h, W[:, :, i], z[:, None, :, i])
+    def _offsets(self, x: torch.Tensor, P: torch.Tensor):
+        """x (B, N, n), P (B, 1, n, K) -> z = (x - p_k)/d (B, N, n, K) and -||z_k||^2 (B, N, K)."""
+        z = (x.unsqueeze(-1) - P) / self.radius
+        return z, torch.addcmul(self._zero, z, z, value=-1.0).sum(2)       # -(z*z) exactly, summed over n
+
+    def _point_outputs(self, z: torch.Tensor, Ws, o: torch.Tensor) -> torch.Tensor:
+        """Local models g_k = W_k z_k + o_k at one point per trial: z (B, 1, n, K) -> (B, m, K)."""
+        h = torch.addcmul(o, Ws[0], z[:, :, 0])
+        for i in range(1, self.in_dim):
+            h.addcmul_(Ws[i], z[:, :, i])
         return h
 
+    def _outputs(self, z: torch.Tensor, Ws, o: torch.Tensor) -> torch.Tensor:
+        """Local models at N points per trial: z (B, N, n, K) -> (B, N, m, K), one addcmul per coordinate."""
+        h = torch.addcmul(o.unsqueeze(1), Ws[0].unsqueeze(1), z[:, :, None, 0])
+        for i in range(1, self.in_dim):
+            h.addcmul_(Ws[i].unsqueeze(1), z[:, :, None, i])
+        return h
+
+    @staticmethod
+    def _blend(h: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        """g = sum_k a_k g_k: h (..., m, K), a (..., 1, K) -> (..., m), a sum over the innermost unit axis."""
+        return (h * a).sum(-1)
+
+    def _activations(self, x: torch.Tensor):
+        """x (B, N, n) -> scaled offsets z (B, N, K, n) and normalised responsibilities a (B, N, K)."""
+        z, neg_sq = self._offsets(x, self._derived()[0])
+        return z.transpose(2, 3), torch.softmax(neg_sq, dim=-1)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        P, Ws, o = self._derived()
+        if x.dim() == 2:                                                    # one point per trial
+            z, neg_sq = self._offsets(x.unsqueeze(1), P)
+            return self._blend(self._point_outputs(z, Ws, o), torch.softmax(neg_sq, dim=-1))
         shape = x.shape
-        xf = x.reshape(shape[0], -1, shape[-1])
-        z, a = self._activations(xf)
-        return self._predict(z, a).reshape(*shape[:-1], self.out_dim)
+        z, neg_sq = self._offsets(x.reshape(shape[0], -1, shape[-1]), P)
+        g = self._blend(self._outputs(z, Ws, o), torch.softmax(neg_sq, dim=-1).unsqueeze(2))
+        return g.reshape(*shape[:-1], self.out_dim)
 
     def jacobian(self, x: torch.Tensor, rows=None) -> torch.Tensor:
         """dg/dx at x (B, n) as (B, m, n), analytically (only for trials `rows` if given, x then (len(rows), n)):
         J = sum_k a_k W_k / d - (2/d) sum_k a_k h_k (z_k - zbar)^T with h_k = W_k z_k + o_k."""
-        W, o, P = (self.W, self.o, self.prototypes) if rows is None else (self.W[rows], self.o[rows], self.prototypes[rows])
-        z = (x.unsqueeze(1) - P) / self.radius                              # (B, K, n)
-        a = torch.softmax(-(z * z).sum(-1), dim=-1)                        # (B, K)
-        h = self._local(z, W, o)                                           # (B, m, K)
-        zk = z.transpose(1, 2).contiguous()                                # (B, n, K)
-        zbar = (a.unsqueeze(1) * zk).sum(-1, keepdim=True)                 # (B, n, 1)
-        u = a.unsqueeze(1) * (zk - zbar)                                   # (B, n, K)
-        jac = (a[:, None, None, :] * W).sum(-1) / self.radius               # W is (B, m, n, K)
+        P, _, _ = self._derived()
+        W, o = (self.W, self.o) if rows is None else (self.W[rows], self.o[rows])
+        z, neg_sq = self._offsets(x.unsqueeze(1), P if rows is None else P[rows])
+        a = torch.softmax(neg_sq, dim=-1)                                  # (B, 1, K)
+        h = self._point_outputs(z, W.unbind(2), o)                         # (B, m, K)
+        zk = z[:, 0]                                                       # (B, n, K)
+        zbar = (a * zk).sum(-1, keepdim=True)                              # (B, n, 1)
+        u = a * (zk - zbar)                                                # (B, n, K)
+        jac = (a.unsqueeze(1) * W).sum(-1) / self.radius                    # W is (B, m, n, K)
         return jac - (2 / self.radius) * (h.unsqueeze(2) * u.unsqueeze(1)).sum(-1)
+
+    def __getstate__(self):
+        """Copies and pickles drop the derived caches (they would point into the original's tensors)."""
+        state = super().__getstate__() if hasattr(super(), "__getstate__") else self.__dict__.copy()
+        return {**state, "_cache": {}}
 
     # -- learning -------------------------------------------------------------------------------
     def _grow_capacity(self, need: int) -> None:
@@ -130,23 +168,35 @@ class LocallyLinearMap(Learner):
 
     def needs_unit(self, x: torch.Tensor) -> torch.Tensor:
         """(B,) True where x (B, n) is at distance >= d from every prototype of that trial."""
-        return self._needs_unit(self._activations(x.unsqueeze(1))[0])
+        return self._needs_unit(self._offsets(x.unsqueeze(1), self._derived()[0])[1])
 
     @staticmethod
-    def _needs_unit(z: torch.Tensor) -> torch.Tensor:
-        return (z * z).sum(-1).amin((1, 2)) >= 1.0                         # ||(x - p_k)/d|| >= 1 for all k
+    def _needs_unit(neg_sq: torch.Tensor) -> torch.Tensor:
+        return neg_sq.amax((1, 2)) <= -1.0                                 # ||(x - p_k)/d|| >= 1 for all k
 
-    @torch.no_grad()
+    def _point_activations(self, x: torch.Tensor):
+        """x (B, n) -> (z (B, 1, n, K), -||z||^2 (B, 1, K)); reused from grow() when update() gets the same x."""
+        seen = self._cache.pop("seen", None)
+        if seen is not None and seen[0] is x:
+            return seen[1], seen[2]
+        return self._offsets(x.unsqueeze(1), self._derived()[0])
+
     def grow(self, x: torch.Tensor) -> None:
         """Insert a unit at x for every trial whose x is d or farther from all its prototypes."""
-        z, a = self._activations(x.unsqueeze(1))
-        new = self._needs_unit(z)
+        if torch.is_grad_enabled():
+            with torch.no_grad():
+                return self.grow(x)
+        z, neg_sq = self._point_activations(x)
+        new = self._needs_unit(neg_sq)
         if not bool(new.any()):
-            self._seen = (x, z, a)      # update() on the same x reuses these activations
+            self._cache["seen"] = (x, z, neg_sq)                            # update() on the same x reuses these
             return
-        self._seen = None
-        idx = new.nonzero().squeeze(1)
-        g = self._predict(z[idx], a[idx], self.W[idx], self.o[idx])[:, 0]
+        self._insert(x, new.nonzero().squeeze(1), z, neg_sq)
+
+    def _insert(self, x: torch.Tensor, idx: torch.Tensor, z: torch.Tensor, neg_sq: torch.Tensor) -> None:
+        """New units at x for trials idx: p = x, o = g(x), W = d J(x) (value and Jacobian unchanged)."""
+        W, o = self.W[idx], self.o[idx]
+        g = self._blend(self._point_outputs(z[idx], W.unbind(2), o), torch.softmax(neg_sq[idx], dim=-1))
         jac = self.jacobian(x[idx], idx)
         slot = self.count[idx]
         if int(slot.max()) + 1 > self.capacity:
@@ -156,24 +206,33 @@ class LocallyLinearMap(Learner):
         self.W[idx, :, :, slot] = self.radius * jac
         self.count[idx] += 1
 
-    @torch.no_grad()
     def update(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
-        """One online step on the sample (x, q) with weight w (B,), see the module doc for the two rules.
-        local:    dE/do_k = -2 w a_k e_k, dE/dW_k = -2 w a_k e_k z_k^T,  e_k = q - g_k(x)
-        gradient: dE/do_k = -2 w a_k e,   dE/dW_k = -2 w a_k e z_k^T,  e = q - g(x)"""
-        seen = getattr(self, "_seen", None)
-        z, a = seen[1:] if seen is not None and seen[0] is x else self._activations(x.unsqueeze(1))
-        self._seen = None
-        rate = lr.reshape(-1, 1) if torch.is_tensor(lr) else lr
-        if self.rule == "local":
-            e = q.unsqueeze(-1) - self._local(z[:, 0])                      # (B, m, K)
-        else:
-            e = (q - self._predict(z, a)[:, 0]).unsqueeze(-1)                # (B, m, 1)
-        sa = (2 * rate * w.unsqueeze(-1)) * a[:, 0]                          # (B, K)
-        step = sa.unsqueeze(1) * e                                           # (B, m, K)
-        self.o.add_(step)
-        for i in range(self.in_dim):                                         # W_k += step_k z_k^T, by coordinate
-            self.W[:, :, i].addcmul_(step, z[:, 0, None, :, i])
+        """One online step on the sample (x, q) with weight w (B,): o_k += s_k e_k, W_k += s_k e_k z_k^T with
+        s_k = 2 eta w a_k and the rule's error e_k (see the module doc and `_ERRORS`)."""
+        if torch.is_grad_enabled():
+            with torch.no_grad():
+                return self.update(x, q, w, lr)
+        z, neg_sq = self._point_activations(x)                               # (B, 1, n, K), (B, 1, K)
+        a = torch.softmax(neg_sq, dim=-1)
+        _, Ws, o = self._derived()
+        rate = lr.reshape(-1, 1, 1) if torch.is_tensor(lr) else lr
+        sa = (2 * rate * w.reshape(-1, 1, 1)) * a                           # (B, 1, K)
+        step = sa * self._ERRORS[self.rule](self, z, a, q, Ws, o)           # (B, m, K)
+        o.add_(step)
+        for i, Wi in enumerate(Ws):                                          # W_k += step_k z_k^T, by coordinate
+            Wi.addcmul_(step, z[:, :, i])
+
+    def _error_local(self, z, a, q, Ws, o) -> torch.Tensor:
+        """"local": e_k = q - g_k(x), each unit's own error, (B, m, K)."""
+        return q.unsqueeze(-1) - self._point_outputs(z, Ws, o)
+
+    def _error_gradient(self, z, a, q, Ws, o) -> torch.Tensor:
+        """"gradient": e = q - g(x), the blended output's error for every unit, (B, m, 1)."""
+        return (q - self._blend(self._point_outputs(z, Ws, o), a)).unsqueeze(-1)
+
+    # rule -> error e_k of the step o_k += 2 eta w a_k e_k, W_k += 2 eta w a_k e_k z_k^T; (z, a) at x as
+    # (B, 1, n, K), (B, 1, K), W slices and o as _derived gives them. A new rule is one more entry.
+    _ERRORS = {"local": _error_local, "gradient": _error_gradient}
 
     def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
         K = state_dict["prototypes"].shape[1]
