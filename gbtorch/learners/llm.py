@@ -100,11 +100,12 @@ class LocallyLinearMap(Learner):
         z = (x.unsqueeze(-1) - P) / self.radius
         return z, torch.addcmul(self._zero, z, z, value=-1.0).sum(2)       # -(z*z) exactly, summed over n
 
-    def _point_outputs(self, z: torch.Tensor, Ws, o: torch.Tensor) -> torch.Tensor:
-        """Local models g_k = W_k z_k + o_k at one point per trial: z (B, 1, n, K) -> (B, m, K)."""
-        h = torch.addcmul(o, Ws[0], z[:, :, 0])
+    def _point_outputs(self, zs, Ws, o: torch.Tensor) -> torch.Tensor:
+        """Local models g_k = W_k z_k + o_k at one point per trial: zs = z.unbind(2), n tensors (B, 1, K)
+        -> (B, m, K)."""
+        h = torch.addcmul(o, Ws[0], zs[0])
         for i in range(1, self.in_dim):
-            h.addcmul_(Ws[i], z[:, :, i])
+            h.addcmul_(Ws[i], zs[i])
         return h
 
     def _outputs(self, z: torch.Tensor, Ws, o: torch.Tensor) -> torch.Tensor:
@@ -128,7 +129,7 @@ class LocallyLinearMap(Learner):
         P, Ws, o = self._derived()
         if x.dim() == 2:                                                    # one point per trial
             z, neg_sq = self._offsets(x.unsqueeze(1), P)
-            return self._blend(self._point_outputs(z, Ws, o), torch.softmax(neg_sq, dim=-1))
+            return self._blend(self._point_outputs(z.unbind(2), Ws, o), torch.softmax(neg_sq, dim=-1))
         shape = x.shape
         z, neg_sq = self._offsets(x.reshape(shape[0], -1, shape[-1]), P)
         g = self._blend(self._outputs(z, Ws, o), torch.softmax(neg_sq, dim=-1).unsqueeze(2))
@@ -141,7 +142,7 @@ class LocallyLinearMap(Learner):
         W, o = (self.W, self.o) if rows is None else (self.W[rows], self.o[rows])
         z, neg_sq = self._offsets(x.unsqueeze(1), P if rows is None else P[rows])
         a = torch.softmax(neg_sq, dim=-1)                                  # (B, 1, K)
-        h = self._point_outputs(z, W.unbind(2), o)                         # (B, m, K)
+        h = self._point_outputs(z.unbind(2), W.unbind(2), o)               # (B, m, K)
         zk = z[:, 0]                                                       # (B, n, K)
         zbar = (a * zk).sum(-1, keepdim=True)                              # (B, n, 1)
         u = a * (zk - zbar)                                                # (B, n, K)
@@ -187,16 +188,16 @@ class LocallyLinearMap(Learner):
             with torch.no_grad():
                 return self.grow(x)
         z, neg_sq = self._point_activations(x)
-        new = self._needs_unit(neg_sq)
-        if not bool(new.any()):
+        nearest = neg_sq.amax((1, 2))                                       # -min_k ||z_k||^2 per trial
+        if float(nearest.min()) > -1.0:                                     # every trial has a unit within d
             self._cache["seen"] = (x, z, neg_sq)                            # update() on the same x reuses these
             return
-        self._insert(x, new.nonzero().squeeze(1), z, neg_sq)
+        self._insert(x, (nearest <= -1.0).nonzero().squeeze(1), z, neg_sq)
 
     def _insert(self, x: torch.Tensor, idx: torch.Tensor, z: torch.Tensor, neg_sq: torch.Tensor) -> None:
         """New units at x for trials idx: p = x, o = g(x), W = d J(x) (value and Jacobian unchanged)."""
         W, o = self.W[idx], self.o[idx]
-        g = self._blend(self._point_outputs(z[idx], W.unbind(2), o), torch.softmax(neg_sq[idx], dim=-1))
+        g = self._blend(self._point_outputs(z[idx].unbind(2), W.unbind(2), o), torch.softmax(neg_sq[idx], dim=-1))
         jac = self.jacobian(x[idx], idx)
         slot = self.count[idx]
         if int(slot.max()) + 1 > self.capacity:
@@ -215,23 +216,24 @@ class LocallyLinearMap(Learner):
         z, neg_sq = self._point_activations(x)                               # (B, 1, n, K), (B, 1, K)
         a = torch.softmax(neg_sq, dim=-1)
         _, Ws, o = self._derived()
+        zs = z.unbind(2)                                                     # n tensors (B, 1, K)
         rate = lr.reshape(-1, 1, 1) if torch.is_tensor(lr) else lr
         sa = (2 * rate * w.reshape(-1, 1, 1)) * a                           # (B, 1, K)
-        step = sa * self._ERRORS[self.rule](self, z, a, q, Ws, o)           # (B, m, K)
+        step = sa * self._ERRORS[self.rule](self, zs, a, q, Ws, o)          # (B, m, K)
         o.add_(step)
-        for i, Wi in enumerate(Ws):                                          # W_k += step_k z_k^T, by coordinate
-            Wi.addcmul_(step, z[:, :, i])
+        for Wi, zi in zip(Ws, zs):                                           # W_k += step_k z_k^T, by coordinate
+            Wi.addcmul_(step, zi)
 
-    def _error_local(self, z, a, q, Ws, o) -> torch.Tensor:
+    def _error_local(self, zs, a, q, Ws, o) -> torch.Tensor:
         """"local": e_k = q - g_k(x), each unit's own error, (B, m, K)."""
-        return q.unsqueeze(-1) - self._point_outputs(z, Ws, o)
+        return q.unsqueeze(-1) - self._point_outputs(zs, Ws, o)
 
-    def _error_gradient(self, z, a, q, Ws, o) -> torch.Tensor:
+    def _error_gradient(self, zs, a, q, Ws, o) -> torch.Tensor:
         """"gradient": e = q - g(x), the blended output's error for every unit, (B, m, 1)."""
-        return (q - self._blend(self._point_outputs(z, Ws, o), a)).unsqueeze(-1)
+        return (q - self._blend(self._point_outputs(zs, Ws, o), a)).unsqueeze(-1)
 
-    # rule -> error e_k of the step o_k += 2 eta w a_k e_k, W_k += 2 eta w a_k e_k z_k^T; (z, a) at x as
-    # (B, 1, n, K), (B, 1, K), W slices and o as _derived gives them. A new rule is one more entry.
+    # rule -> error e_k of the step o_k += 2 eta w a_k e_k, W_k += 2 eta w a_k e_k z_k^T; zs = z.unbind(2) and
+    # a at x ((B, 1, K) each), W slices and o as _derived gives them. A new rule is one more entry.
     _ERRORS = {"local": _error_local, "gradient": _error_gradient}
 
     def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):

@@ -361,7 +361,9 @@ class UrdfPlant(Plant):
         offset, boff = offset + centre @ sel, boff + centre @ bsel      # theta = (centre + half a) sel + offset
         sel, bsel = half[:, None] * sel, half[:, None] * bsel
         as_t = lambda v: torch.as_tensor(v, dtype=dtype)  # noqa: E731
-        if gp > 1:               # components first, batch last: const (16, G, 1), coef (16, G, F, 1)
+        if gp == 1:
+            const, coef = const[0], coef[0]                          # (R,), (R, F)
+        else:                    # components first, batch last: const (16, G, 1), coef (16, G, F, 1)
             const, coef = const.T[:, :, None], coef.transpose(1, 0, 2)[..., None]
             sel, offset = sel.T, offset[:, None]                     # theta^T = sel^T q^T + offset, (G Jmax, N)
         # the common planar case: theta = q itself, no matmul
@@ -373,9 +375,11 @@ class UrdfPlant(Plant):
         self.register_buffer("_branch_sel", as_t(bsel), persistent=False)
         self.register_buffer("_branch_offset", as_t(boff), persistent=False)
         # one-joint groups: the coefficients feature first, (F, 16, G, 1), so each addcmul takes coef[i]
-        self.register_buffer("_fk_coef_f", self._fk_coef.movedim(2, 0).contiguous(), persistent=False)
+        coef_f = self._fk_coef.movedim(2, 0).contiguous() if gp > 1 else self._fk_coef.new_zeros(0)
+        self.register_buffer("_fk_coef_f", coef_f, persistent=False)
         self._groups, self._jmax, self._fk_prismatic = gp, jmax, prismatic
         self._fk_has_offset = bool(offset.any())
+        self._fk_has_const = bool(const.any())
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         for k in self._LEGACY_KEYS:
@@ -410,12 +414,14 @@ class UrdfPlant(Plant):
         batch, n = q.shape[:-1], len(self._coord_idx)
         if q.dim() != 2:
             q = q.reshape(-1, q.shape[-1])
-        if self._groups == 1:            # one group (planar arms): rows are the observed coordinates, (N, 1, R, F)
+        if self._groups == 1:            # one group (planar arms): rows are the observed coordinates, (N, R, F)
             th = q if self._theta_is_q else q @ self._fk_sel + self._fk_offset
-            phi = th.reshape(-1, 1, self._jmax).cumsum(-1)                          # phi_k (N, 1, Jmax)
+            phi = th.cumsum(-1)                                                     # phi_k (N, Jmax)
             feats = (phi.cos(), phi.sin(), phi) if self._fk_prismatic else (phi.cos(), phi.sin())
-            t = (torch.cat(feats, -1).unsqueeze(-2) * self._fk_coef).sum(-1) + self._fk_const
-            return t.reshape(*batch, n)
+            t = torch.linalg.vecdot(torch.cat(feats, -1).unsqueeze(-2), self._fk_coef)    # sum over F
+            if self._fk_has_const:
+                t = t + self._fk_const
+            return t if len(batch) == 1 else t.reshape(*batch, n)
         th = torch.mm(self._fk_sel, q.t())
         if self._fk_has_offset:
             th = th + self._fk_offset                                              # (G Jmax, N)
