@@ -100,10 +100,21 @@ class LocallyLinearMap(Learner):
         z = (x.unsqueeze(-1) - P) / self.radius
         return z, torch.addcmul(self._zero, z, z, value=-1.0).sum(2)       # -(z*z) exactly, summed over n
 
-    def _point_outputs(self, zs, Ws, o: torch.Tensor) -> torch.Tensor:
+    def _scratch(self, like: torch.Tensor) -> torch.Tensor | None:
+        """A reused (B, m, K) work tensor for the one-point path in no-grad mode (None under autograd).
+        Fresh tensors of this size (0.5 MB at B = 100, m = 20, K = 64) cost more in allocation and page
+        faults than the arithmetic that fills them, five times per sample."""
+        if torch.is_grad_enabled():
+            return None
+        buf = self._cache.get("scratch")
+        if buf is None or buf.shape != like.shape or buf.dtype != like.dtype or buf.device != like.device:
+            buf = self._cache["scratch"] = torch.empty_like(like)
+        return buf
+
+    def _point_outputs(self, zs, Ws, o: torch.Tensor, out=None) -> torch.Tensor:
         """Local models g_k = W_k z_k + o_k at one point per trial: zs = z.unbind(2), n tensors (B, 1, K)
-        -> (B, m, K)."""
-        h = torch.addcmul(o, Ws[0], zs[0])
+        -> (B, m, K), written into `out` if given."""
+        h = torch.addcmul(o, Ws[0], zs[0]) if out is None else torch.addcmul(o, Ws[0], zs[0], out=out)
         for i in range(1, self.in_dim):
             h.addcmul_(Ws[i], zs[i])
         return h
@@ -129,7 +140,11 @@ class LocallyLinearMap(Learner):
         P, Ws, o = self._derived()
         if x.dim() == 2:                                                    # one point per trial
             z, neg_sq = self._offsets(x.unsqueeze(1), P)
-            return self._blend(self._point_outputs(z.unbind(2), Ws, o), torch.softmax(neg_sq, dim=-1))
+            a = torch.softmax(neg_sq, dim=-1)
+            out = self._scratch(o)
+            if out is None:
+                return self._blend(self._point_outputs(z.unbind(2), Ws, o), a)
+            return self._point_outputs(z.unbind(2), Ws, o, out).mul_(a).sum(-1)     # _blend in place
         shape = x.shape
         z, neg_sq = self._offsets(x.reshape(shape[0], -1, shape[-1]), P)
         g = self._blend(self._outputs(z, Ws, o), torch.softmax(neg_sq, dim=-1).unsqueeze(2))
@@ -219,18 +234,22 @@ class LocallyLinearMap(Learner):
         zs = z.unbind(2)                                                     # n tensors (B, 1, K)
         rate = lr.reshape(-1, 1, 1) if torch.is_tensor(lr) else lr
         sa = (2 * rate * w.reshape(-1, 1, 1)) * a                           # (B, 1, K)
-        step = sa * self._ERRORS[self.rule](self, zs, a, q, Ws, o)          # (B, m, K)
+        e = self._ERRORS[self.rule](self, zs, a, q, Ws, o)                   # (B, m, K) or (B, m, 1)
+        step = torch.mul(sa, e, out=e) if e.shape == o.shape else sa * e      # (B, m, K)
         o.add_(step)
         for Wi, zi in zip(Ws, zs):                                           # W_k += step_k z_k^T, by coordinate
             Wi.addcmul_(step, zi)
 
     def _error_local(self, zs, a, q, Ws, o) -> torch.Tensor:
-        """"local": e_k = q - g_k(x), each unit's own error, (B, m, K)."""
-        return q.unsqueeze(-1) - self._point_outputs(zs, Ws, o)
+        """"local": e_k = q - g_k(x), each unit's own error, (B, m, K) (in the scratch tensor)."""
+        h = self._point_outputs(zs, Ws, o, self._scratch(o))
+        return torch.sub(q.unsqueeze(-1), h, out=h)
 
     def _error_gradient(self, zs, a, q, Ws, o) -> torch.Tensor:
         """"gradient": e = q - g(x), the blended output's error for every unit, (B, m, 1)."""
-        return (q - self._blend(self._point_outputs(zs, Ws, o), a)).unsqueeze(-1)
+        out = self._scratch(o)
+        h = self._point_outputs(zs, Ws, o, out)
+        return (q - (self._blend(h, a) if out is None else h.mul_(a).sum(-1))).unsqueeze(-1)
 
     # rule -> error e_k of the step o_k += 2 eta w a_k e_k, W_k += 2 eta w a_k e_k z_k^T; zs = z.unbind(2) and
     # a at x ((B, 1, K) each), W slices and o as _derived gives them. A new rule is one more entry.
