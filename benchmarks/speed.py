@@ -1,21 +1,35 @@
-"""Loop speed: samples/s at B = 1 and trial-samples/s at B = 100, 1000, closed-form vs URDF plant.
+"""Loop and plant speed against the NumPy reference (issue 13), as ratios measured in the same run.
 
-    python benchmarks/speed.py [--dofs 5 20 50] [--batches 1 100 1000] [--seconds 2]
+    python benchmarks/speed.py [--dofs 5 20 50] [--batches 1 100 1000] [--seconds 2] [--no-presets]
+    python benchmarks/speed.py --memory          # peak RSS at B = 1000, m = 50 after 1000 movements
 
-Also the plant step alone, URDF (fused FK) vs closed-form planar FK, as a ratio in the same run.
-One thread (torch.set_num_threads(1)), as the machines here are shared.
+Table 1, the whole Algorithm 2 loop (LLM, one learning step per sample) on the closed-form planar arm and
+on the committed URDF through the fused FK, in trial-samples/s, next to the NumPy reference
+(benchmarks/reference.py: one trial, float64, the same formulas) at the same m, and the ratio URDF / NumPy
+with the issue's target (B = 1, m = 20: >= 1; B = 100: >= 50; B = 1000: >= 150). The NumPy rate is measured
+at the start and at the end of the run and averaged (the machines here are shared; both are printed).
+Table 2, plant.step alone (clamp + FK) in microseconds: closed-form planar FK, the fused URDF FK and
+pytorch-kinematics (backend "pk"), for the planar URDFs and the 7-DOF presets' chains (built through
+gbtorch.config as train.py does, compared with the closed-form arm of the same number of joints);
+target URDF / planar <= 3. One thread (torch.set_num_threads(1)).
 """
 from __future__ import annotations
 
 import argparse
+import resource
 import sys
 import time
 from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import planar_loop, planar_plant  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT / "benchmarks"), str(ROOT)]          # this checkout's gbtorch, not an installed one
+import reference  # noqa: E402
+from common import URDF, planar_loop, planar_plant  # noqa: E402
+
+TARGET = {1: 1.0, 100: 50.0, 1000: 150.0}      # issue 13: URDF loop / NumPy reference (B = 1 at m = 20)
+PRESETS = ("panda", "iiwa")
 
 
 def rate(fn, seconds: float, warm: int = 20) -> float:
@@ -30,39 +44,98 @@ def rate(fn, seconds: float, warm: int = 20) -> float:
     return n / (time.perf_counter() - t0)
 
 
+def numpy_rate(m: int) -> float:
+    """The NumPy reference's samples/s (Algorithm 2, LLM, planar arm, 5000 samples from scratch)."""
+    return reference._speed(m)
+
+
+def loop_rate(m: int, B: int, kind: str, seconds: float) -> float:
+    """Trial-samples/s of gbtorch's loop after 100 movements of warm-up (10 at B > 100)."""
+    loop = planar_loop(m, B, kind=kind)
+    loop.run_movements(100 if B <= 100 else 10)
+    with torch.no_grad():
+        return B * rate(loop.sample, seconds)
+
+
+def loop_table(dofs, batches, seconds):
+    ref0 = {m: numpy_rate(m) for m in dofs}
+    rows = []
+    for m in dofs:
+        for B in batches:
+            rows.append((m, B, loop_rate(m, B, "planar", seconds), loop_rate(m, B, "urdf", seconds)))
+            print(f"  ... m={m} B={B}", file=sys.stderr, flush=True)
+    ref1 = {m: numpy_rate(m) for m in dofs}
+    print("# whole loop (Alg. 2, LLM, one learning step per sample), trial-samples/s; NumPy = benchmarks/reference.py,")
+    print("# one trial, samples/s at the same m (start / end of this run, ratio on their mean)")
+    print(f"{'m':>3} {'B':>5} {'planar':>10} {'URDF':>10} {'NumPy ref':>17} {'URDF/NumPy':>10} {'target':>7}")
+    for m, B, planar, urdf in rows:
+        ref = (ref0[m] + ref1[m]) / 2
+        target = TARGET.get(B) if (B != 1 or m == 20) else None
+        mark = "" if target is None else f">= {target:g} {'met' if urdf / ref >= target else 'MISSED'}"
+        print(f"{m:>3} {B:>5} {planar:10,.0f} {urdf:10,.0f} {ref0[m]:8,.0f}/{ref1[m]:<8,.0f} {urdf / ref:10.2f} {mark}")
+
+
+def step_us(plant, q, seconds: float) -> float:
+    with torch.inference_mode():
+        return 1e6 / rate(lambda: plant.step(q), seconds)
+
+
+def preset_plants(name: str):
+    """The preset's URDF plant (fused) and the same through pytorch-kinematics, built as train.py does."""
+    from gbtorch import config as C
+
+    pcfg = C.load_preset(ROOT / "robots" / f"{name}.toml")["plant"]
+    return C.build_plant(pcfg), C.build_plant({**pcfg, "backend": "pk"})
+
+
+def step_table(dofs, batches, seconds, presets):
+    from gbtorch.plants import PlanarArm, UrdfPlant
+
+    print("# plant.step alone (clamp + FK), microseconds per call; target URDF/planar <= 3")
+    print(f"{'chain':>8} {'B':>5} {'planar us':>10} {'URDF us':>9} {'pk us':>9} {'URDF/planar':>11}")
+    cases = [(f"planar{m}", m, planar_plant(m, "urdf"),
+              UrdfPlant(URDF / f"planar_{m}.urdf", "tip", coords="xy", backend="pk")) for m in dofs]
+    if presets:
+        try:
+            cases += [(name, 7, *preset_plants(name)) for name in PRESETS]
+        except Exception as e:  # the robots extra (example-robot-data, pybullet) is optional
+            print(f"# presets skipped: {e}")
+    for label, m, urdf, pk in cases:
+        closed = PlanarArm(m)
+        for B in batches:
+            g = torch.Generator().manual_seed(B)
+            qp = closed.home + 0.3 * torch.randn(B, m, generator=g)
+            qu = urdf.home + 0.3 * torch.randn(B, urdf.action_dim, generator=g)
+            us = [step_us(closed, qp, seconds / 2), step_us(urdf, qu, seconds / 2), step_us(pk, qu, seconds / 4)]
+            print(f"{label:>8} {B:>5} {us[0]:10.1f} {us[1]:9.1f} {us[2]:9.1f} {us[1] / us[0]:11.2f}", flush=True)
+
+
+def memory(movements: int = 1000, B: int = 1000, m: int = 50) -> None:
+    """Peak resident set size of a fresh process after `movements` movements of B trials at m DOF (URDF)."""
+    t0 = time.perf_counter()
+    loop = planar_loop(m, B, kind="urdf")
+    with torch.no_grad():
+        loop.run_movements(movements)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024          # KiB on Linux
+    units = loop.learner.count
+    print(f"# B = {B}, m = {m}, {movements} movements: peak RSS {peak:,.0f} MiB, {time.perf_counter() - t0:,.0f} s, "
+          f"units per trial {int(units.min())}-{int(units.max())} (capacity {loop.learner.capacity})")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--dofs", type=int, nargs="+", default=[5, 20, 50])
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 100, 1000])
     ap.add_argument("--seconds", type=float, default=2.0)
+    ap.add_argument("--no-presets", action="store_true", help="skip the 7-DOF presets in the plant table")
+    ap.add_argument("--memory", action="store_true", help="only the peak-RSS run (B = 1000, m = 50, 1000 movements)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
-    print("# whole loop (Alg. 2, LLM, one learning step per sample), after 100 movements of warm-up (10 at B = 1000)")
-    print(f"{'m':>3} {'B':>5} {'planar trial-samples/s':>23} {'URDF trial-samples/s':>21} {'URDF/planar':>11}")
-    for m in args.dofs:
-        for B in args.batches:
-            out = []
-            for kind in ("planar", "urdf"):
-                loop = planar_loop(m, B, kind=kind)
-                loop.run_movements(100 if B <= 100 else 10)
-                out.append(B * rate(loop.sample, args.seconds))
-            print(f"{m:>3} {B:>5} {out[0]:23,.0f} {out[1]:21,.0f} {out[1] / out[0]:11.2f}", flush=True)
+    if args.memory:
+        return memory()
+    loop_table(args.dofs, args.batches, args.seconds)
     print()
-    print("# plant.step alone (clamp + FK), microseconds per call")
-    print(f"{'m':>3} {'B':>5} {'planar us':>10} {'URDF us':>9} {'pk us':>9} {'URDF/planar':>11}")
-    for m in args.dofs:
-        for B in args.batches:
-            q = torch.randn(B, m)
-            us = []
-            for kind in ("planar", "urdf", "pk"):
-                plant = planar_plant(m, "urdf" if kind == "pk" else kind)
-                if kind == "pk":
-                    from gbtorch.plants import UrdfPlant
-                    from common import URDF
-                    plant = UrdfPlant(URDF / f"planar_{m}.urdf", "tip", coords="xy", backend="pk")
-                with torch.inference_mode():
-                    us.append(1e6 / rate(lambda: plant.step(q), args.seconds / 2))
-            print(f"{m:>3} {B:>5} {us[0]:10.1f} {us[1]:9.1f} {us[2]:9.1f} {us[1] / us[0]:11.2f}", flush=True)
+    step_table(args.dofs, args.batches, args.seconds, not args.no_presets)
 
 
 if __name__ == "__main__":

@@ -121,9 +121,14 @@ class OnlineGoalBabbling:
         new = goals[k] if goals.dim() == 2 else goals[torch.arange(goals.shape[0], device=k.device), k]
         return new if current is None else torch.where(where.unsqueeze(-1), new, current)
 
-    @torch.no_grad()
     def sample(self) -> None:
-        """One sample of Algorithm 2 (or 3, see OnlineParams.delta_psi) for every trial."""
+        """One sample of Algorithm 2 (or 3, see OnlineParams.delta_psi) for every trial (without autograd)."""
+        if torch.is_grad_enabled():                       # cheaper than a no_grad decorator on every call
+            with torch.no_grad():
+                return self._sample()
+        return self._sample()
+
+    def _sample(self) -> None:
         if self._alg3:
             return self._sample_alg3()
         L = self.params.L
@@ -191,13 +196,13 @@ class OnlineGoalBabbling:
 
     def run_movements(self, movements: int) -> None:
         """Advance every trial by `movements` movements (Algorithm 3: movements * L samples)."""
-        for _ in range(int(movements) * self.params.L):
-            self.sample()
+        self.run_samples(int(movements) * self.params.L)
 
     def run_samples(self, samples: int) -> None:
         """Advance every trial by `samples` samples."""
-        for _ in range(int(samples)):
-            self.sample()
+        with torch.no_grad():
+            for _ in range(int(samples)):
+                self._sample()
 
     # -- Algorithm 3 (Sec. 7.2) ------------------------------------------------------------------------
     _alg3 = False

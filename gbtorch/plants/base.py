@@ -50,7 +50,7 @@ class Plant(nn.Module):
         """The action actually performed for a command: clamped to the joint limits."""
         if not self.has_limits:
             return q_cmd
-        return torch.maximum(torch.minimum(q_cmd, self.upper), self.lower)
+        return torch.clamp(q_cmd, self.lower, self.upper)      # = max(min(q, upper), lower) as lower < upper
 
     def step(self, q_cmd: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """One sample: (executed action, observed outcome)."""

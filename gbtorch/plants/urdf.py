@@ -370,13 +370,13 @@ class UrdfPlant(Plant):
         self._theta_is_q = sel.shape == (m, m) and np.array_equal(sel, np.eye(m)) and not offset.any()
         self.register_buffer("_fk_sel", as_t(sel), persistent=False)
         self.register_buffer("_fk_offset", as_t(offset), persistent=False)
-        self.register_buffer("_fk_const", as_t(const), persistent=False)          # (G', R)
-        self.register_buffer("_fk_coef", as_t(coef), persistent=False)            # (G', R, F)
+        self.register_buffer("_fk_const", as_t(const), persistent=False)   # G = 1: (R,); else (16, G, 1)
+        self.register_buffer("_fk_coef", as_t(coef), persistent=False)     # G = 1: (R, F); else (16, G, F, 1)
         self.register_buffer("_branch_sel", as_t(bsel), persistent=False)
         self.register_buffer("_branch_offset", as_t(boff), persistent=False)
-        # one-joint groups: the coefficients feature first, (F, 16, G, 1), so each addcmul takes coef[i]
-        coef_f = self._fk_coef.movedim(2, 0).contiguous() if gp > 1 else self._fk_coef.new_zeros(0)
-        self.register_buffer("_fk_coef_f", coef_f, persistent=False)
+        if gp > 1 and jmax == 1:                                     # one buffer per feature, (16, G, 1) each
+            for i, c in enumerate(self._fk_coef.unbind(2)):
+                self.register_buffer(f"_fk_coef{i}", c.contiguous(), persistent=False)
         self._groups, self._jmax, self._fk_prismatic = gp, jmax, prismatic
         self._fk_has_offset = bool(offset.any())
         self._fk_has_const = bool(const.any())
@@ -427,10 +427,10 @@ class UrdfPlant(Plant):
             th = th + self._fk_offset                                              # (G Jmax, N)
         if self._jmax == 1:              # const + sum_f coef_f feat_f, one addcmul per feature: (16, G, N)
             feats = (th.cos(), th.sin(), th) if self._fk_prismatic else (th.cos(), th.sin())
-            c = self._fk_coef_f
-            t = torch.addcmul(self._fk_const, c[0], feats[0])
+            c = self._buffers
+            t = torch.addcmul(self._fk_const, c["_fk_coef0"], feats[0])
             for i in range(1, len(feats)):
-                t = t.addcmul_(c[i], feats[i])
+                t = t.addcmul_(c[f"_fk_coef{i}"], feats[i])
         else:                            # features (G, F, N), summed over the middle F axis
             phi = th.reshape(self._groups, self._jmax, -1).cumsum(1)
             feats = (phi.cos(), phi.sin(), phi) if self._fk_prismatic else (phi.cos(), phi.sin())
