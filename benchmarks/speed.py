@@ -6,8 +6,9 @@
 Table 1, the whole Algorithm 2 loop (LLM, one learning step per sample) on the closed-form planar arm and
 on the committed URDF through the fused FK, in trial-samples/s, next to the NumPy reference
 (benchmarks/reference.py: one trial, float64, the same formulas) at the same m, and the ratio URDF / NumPy
-with the issue's target (B = 1, m = 20: >= 1; B = 100: >= 50; B = 1000: >= 150). The NumPy rate is measured
-at the start and at the end of the run and averaged (the machines here are shared; both are printed).
+with the issue's target (B = 1, m = 20: >= 1; B = 100: >= 50; B = 1000: >= 150). The NumPy reference and the
+URDF loop alternate three times per row and the ratio is the median of the three (the machines here are
+shared and their load drifts by 2-3x within minutes).
 Table 2, plant.step alone (clamp + FK) in microseconds: closed-form planar FK, the fused URDF FK and
 pytorch-kinematics (backend "pk"), for the planar URDFs and the 7-DOF presets' chains (built through
 gbtorch.config as train.py does, compared with the closed-form arm of the same number of joints);
@@ -44,35 +45,39 @@ def rate(fn, seconds: float, warm: int = 20) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def numpy_rate(m: int) -> float:
-    """The NumPy reference's samples/s (Algorithm 2, LLM, planar arm, 5000 samples from scratch)."""
-    return reference._speed(m)
+def numpy_rate(m: int, samples: int = 3000) -> float:
+    """The NumPy reference's samples/s (Algorithm 2, LLM, planar arm, `samples` samples from scratch)."""
+    return reference._speed(m, samples)
 
 
-def loop_rate(m: int, B: int, kind: str, seconds: float) -> float:
-    """Trial-samples/s of gbtorch's loop after 100 movements of warm-up (10 at B > 100)."""
-    loop = planar_loop(m, B, kind=kind)
-    loop.run_movements(100 if B <= 100 else 10)
+def loop_row(m: int, B: int, seconds: float, rounds: int = 3):
+    """(planar, URDF, NumPy) rates and the URDF / NumPy ratio for one row. gbtorch's loops are warmed up by
+    100 movements (10 at B > 100); the URDF loop and the NumPy reference then alternate `rounds` times and
+    the ratio is the median of the per-round ratios, so a change in the machine's load hits both sides."""
+    loops = {}
+    for kind in ("planar", "urdf"):
+        loops[kind] = planar_loop(m, B, kind=kind)
+        loops[kind].run_movements(100 if B <= 100 else 10)
     with torch.no_grad():
-        return B * rate(loop.sample, seconds)
+        planar = B * rate(loops["planar"].sample, seconds)
+        urdf, ref = [], []
+        for _ in range(rounds):
+            ref.append(numpy_rate(m))
+            urdf.append(B * rate(loops["urdf"].sample, seconds / rounds))
+    ratios = sorted(u / r for u, r in zip(urdf, ref))
+    return planar, sorted(urdf)[rounds // 2], sorted(ref)[rounds // 2], ratios[rounds // 2]
 
 
 def loop_table(dofs, batches, seconds):
-    ref0 = {m: numpy_rate(m) for m in dofs}
-    rows = []
+    print("# whole loop (Alg. 2, LLM, one learning step per sample), trial-samples/s; NumPy = benchmarks/reference.py")
+    print("# (one trial, samples/s at the same m), alternated with the URDF loop 3 times: medians, ratio = median ratio")
+    print(f"{'m':>3} {'B':>5} {'planar':>10} {'URDF':>10} {'NumPy ref':>10} {'URDF/NumPy':>10} {'target':>7}")
     for m in dofs:
         for B in batches:
-            rows.append((m, B, loop_rate(m, B, "planar", seconds), loop_rate(m, B, "urdf", seconds)))
-            print(f"  ... m={m} B={B}", file=sys.stderr, flush=True)
-    ref1 = {m: numpy_rate(m) for m in dofs}
-    print("# whole loop (Alg. 2, LLM, one learning step per sample), trial-samples/s; NumPy = benchmarks/reference.py,")
-    print("# one trial, samples/s at the same m (start / end of this run, ratio on their mean)")
-    print(f"{'m':>3} {'B':>5} {'planar':>10} {'URDF':>10} {'NumPy ref':>17} {'URDF/NumPy':>10} {'target':>7}")
-    for m, B, planar, urdf in rows:
-        ref = (ref0[m] + ref1[m]) / 2
-        target = TARGET.get(B) if (B != 1 or m == 20) else None
-        mark = "" if target is None else f">= {target:g} {'met' if urdf / ref >= target else 'MISSED'}"
-        print(f"{m:>3} {B:>5} {planar:10,.0f} {urdf:10,.0f} {ref0[m]:8,.0f}/{ref1[m]:<8,.0f} {urdf / ref:10.2f} {mark}")
+            planar, urdf, ref, ratio = loop_row(m, B, seconds)
+            target = TARGET.get(B) if (B != 1 or m == 20) else None
+            mark = "" if target is None else f">= {target:g} {'met' if ratio >= target else 'MISSED'}"
+            print(f"{m:>3} {B:>5} {planar:10,.0f} {urdf:10,.0f} {ref:10,.0f} {ratio:10.2f} {mark}", flush=True)
 
 
 def step_us(plant, q, seconds: float) -> float:

@@ -31,7 +31,7 @@ class LinearPerturbation:
                 for s, d in ((sigma_a, sigma_delta_a), (sigma_b, sigma_delta_b))]
         self.norm = torch.tensor([norm[0]] * n + [norm[1]], dtype=dt, device=rng.device).expand(m, n + 1).contiguous()
         self.ab = rng.once_normal("perturbation/init", (m, n + 1)) * self.sigma      # (6.9)
-        self._views = self._walk = None
+        self._views = None
 
     @property
     def A(self) -> torch.Tensor:
@@ -58,12 +58,9 @@ class LinearPerturbation:
         return e
 
     def step(self, t: int) -> None:
-        """(6.10, 6.11) with the normals of sample t, in place: e <- norm (e + sigma_delta N(0, 1)). The normals
-        come a chunk at a time (TrialRNG.chunk) and are scaled by sigma_delta once per chunk."""
+        """(6.10, 6.11) with the normals of sample t, in place: e <- norm (e + sigma_delta N(0, 1)), two ops."""
         block, off = self.rng.chunk("perturbation/walk", "normal", t, (self.m, self.n + 1))
-        if self._walk is None or self._walk[0] is not block:
-            self._walk = (block, block * self.sigma_delta)
-        self.ab.add_(self._walk[1][:, off]).mul_(self.norm)
+        self.ab.addcmul_(block[:, off], self.sigma_delta).mul_(self.norm)
 
     def state_dict(self) -> dict:
         return {"ab": self.ab.clone()}
