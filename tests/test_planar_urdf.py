@@ -121,3 +121,16 @@ def test_parallel_axis_groups_with_rotated_origins_match_pk(tmp_path):
     q = torch.randn(40, 4, dtype=torch.float64, generator=torch.Generator().manual_seed(5)) * 2
     assert (fused(q) - pk(q)).abs().max() < 1e-6
     assert torch.equal(fused.float()(q.float()[7:8]), fused.float()(q.float())[7:8])
+
+
+def test_plant_state_has_no_fk_constants_and_old_checkpoint_buffers_load():
+    """FK constants are derived from the URDF, not state; the 4x4-formulation buffers of older checkpoints
+    (_sel, _offset, _c0.._c3, _end) are dropped on load instead of failing a strict load."""
+    plant = UrdfPlant(URDF / "planar_5.urdf", "tip", coords="xy")
+    state = plant.state_dict()
+    assert not any(k.startswith("_fk") or k.startswith("_branch") for k in state)
+    old = {**state, "_sel": torch.eye(5, 8), "_offset": torch.zeros(8), "_end": torch.zeros(4),
+           **{f"_c{i}": torch.zeros(8, 4, 4) for i in range(4)}}
+    plant.load_state_dict(old)
+    q = torch.randn(3, 5)
+    assert torch.equal(plant(q), UrdfPlant(URDF / "planar_5.urdf", "tip", coords="xy")(q))

@@ -20,11 +20,18 @@ gradient rule reached ~1.3 mm by 10^4 movements); UR5 after 3000 movements 0.66 
 rule="gradient" where final accuracy matters more than bootstrapping speed at high rates.
 
 Storage: W (B, m, n, K), o (B, m, K), prototypes (B, K, n); a = normalised responsibilities. Units K are
-the innermost axis everywhere, so every elementwise op runs long inner loops. Unused
-slots hold a prototype at FAR (1e8 away), so their responsibility is exactly 0 without a mask. Every
-sum over units runs over the innermost, contiguous axes as an elementwise product and a reduction, so
-trial b's numbers are the same bits whatever B is (batched matmuls pick B-dependent kernels). Capacity
-K grows by doubling when a trial needs a new unit; `max_units` is a hard cap that raises when hit.
+the innermost axis everywhere, so every elementwise op runs long inner loops, and offsets z are computed as
+(B, N, n, K) so the sum over the n coordinates is an outer reduction. Unused slots hold a prototype at FAR
+(1e8 away), so their responsibility is exactly 0 without a mask. Every sum over units runs over the
+innermost, contiguous axis as an elementwise product and a reduction, so trial b's numbers are the same
+bits whatever B is (batched matmuls pick B-dependent kernels). Capacity K grows by doubling when a trial
+needs a new unit; `max_units` is a hard cap that raises when hit.
+
+Speed (issue 13): the loop's one-point path (`forward` on (B, n), `grow`, `update`) uses cached derived
+tensors and one reused (B, m, K) scratch tensor, about 35 torch ops per sample in all. Every unit is
+updated on every sample: no unit's responsibility underflows to exactly 0 inside the workspace (measured,
+planar 20 DOF: none of 32-47 units per trial; a third have a_k < 1e-7 max a), so restricting the update to
+the top-k units would change the numbers, and the tests hold the learner to the reference at 1e-7.
 """
 from __future__ import annotations
 
