@@ -113,10 +113,10 @@ class LocallyLinearMap(Learner):
         faults than the arithmetic that fills them, five times per sample."""
         if torch.is_grad_enabled():
             return None
-        buf = self._cache.get("scratch")
-        if buf is None or buf.shape != like.shape or buf.dtype != like.dtype or buf.device != like.device:
-            buf = self._cache["scratch"] = torch.empty_like(like)
-        return buf
+        c = self._cache.get("scratch")
+        if c is None or c[0] is not like:                     # like: o, the same tensor until it is replaced
+            c = self._cache["scratch"] = (like, torch.empty_like(like))
+        return c[1]
 
     def _point_outputs(self, zs, Ws, o: torch.Tensor, out=None) -> torch.Tensor:
         """Local models g_k = W_k z_k + o_k at one point per trial: zs = z.unbind(2), n tensors (B, 1, K)
