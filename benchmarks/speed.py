@@ -115,16 +115,18 @@ def step_table(dofs, batches, seconds, presets):
             print(f"{label:>8} {B:>5} {us[0]:10.1f} {us[1]:9.1f} {us[2]:9.1f} {us[1] / us[0]:11.2f}", flush=True)
 
 
-def memory(movements: int = 1000, B: int = 1000, m: int = 50) -> None:
-    """Peak resident set size of a fresh process after `movements` movements of B trials at m DOF (URDF)."""
+def memory(movements: int = 1000, B: int = 1000, m: int = 50, every: int = 25) -> None:
+    """Peak resident set size (getrusage) of a fresh process while B trials at m DOF (URDF) run `movements`
+    movements; printed every `every` movements, so a run cut short still tells how far it got."""
     t0 = time.perf_counter()
     loop = planar_loop(m, B, kind="urdf")
-    with torch.no_grad():
-        loop.run_movements(movements)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024          # KiB on Linux
-    units = loop.learner.count
-    print(f"# B = {B}, m = {m}, {movements} movements: peak RSS {peak:,.0f} MiB, {time.perf_counter() - t0:,.0f} s, "
-          f"units per trial {int(units.min())}-{int(units.max())} (capacity {loop.learner.capacity})")
+    while loop.movements < movements:
+        loop.run_movements(min(every, movements - loop.movements))
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024          # KiB on Linux
+        units = loop.learner.count
+        print(f"# B = {B}, m = {m}, {loop.movements} movements: peak RSS {peak:,.0f} MiB, "
+              f"{time.perf_counter() - t0:,.0f} s, units per trial {int(units.min())}-{int(units.max())} "
+              f"(capacity {loop.learner.capacity})", flush=True)
 
 
 def main(argv=None):

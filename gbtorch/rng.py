@@ -49,15 +49,11 @@ class TrialRNG:
 
     def _block(self, stream: str, kind: str, chunk: int, shape: tuple[int, ...], length: int) -> torch.Tensor:
         sid = zlib.crc32(stream.encode())
-        out = []
-        for b in self.trial_ids:
-            g = torch.Generator().manual_seed(_mix(self.seed, b, sid, chunk))
-            size = (length, *shape)
-            if kind == "normal":
-                out.append(torch.randn(size, generator=g, dtype=self.dtype))
-            else:
-                out.append(torch.rand(size, generator=g, dtype=self.dtype))
-        return torch.stack(out).to(self.device)
+        out = torch.empty((self.trials, length, *shape), dtype=self.dtype)   # filled in place: no stack copy
+        draw = torch.randn if kind == "normal" else torch.rand
+        for i, b in enumerate(self.trial_ids):
+            draw((length, *shape), generator=torch.Generator().manual_seed(_mix(self.seed, b, sid, chunk)), out=out[i])
+        return out.to(self.device)
 
     def _draw(self, stream: str, kind: str, t: int, shape) -> torch.Tensor:
         block, off = self.chunk(stream, kind, t, shape)
