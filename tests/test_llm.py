@@ -104,3 +104,29 @@ def test_local_rule_is_gradient_of_responsibility_weighted_local_error():
 def test_bad_rule_is_rejected():
     with pytest.raises(ValueError, match="rule"):
         LocallyLinearMap(1, 1, 1, home=[0.0], x_home=[0.0], rule="hebb")
+
+
+def test_cached_views_follow_moves_copies_and_growth():
+    """The hot path caches derived tensors (prototypes transposed, W slices, a scratch tensor): a dtype move,
+    a deep copy and a capacity growth must not leave it reading or writing stale tensors."""
+    llm, g = _trained(capacity=2)
+    x = torch.randn(4, 2, dtype=D, generator=g) * 0.3
+    q, w = torch.randn(4, 5, dtype=D, generator=g), torch.rand(4, dtype=D, generator=g)
+    with torch.no_grad():
+        before = llm(x)
+        twin = copy.deepcopy(llm)
+        twin.update(x, q, w, 0.3)                       # writes the copy's W and o only
+        assert torch.equal(llm(x), before) and not torch.equal(twin(x), before)
+        llm.update(x, q, w, 0.3)
+        assert torch.equal(llm(x), twin(x))
+        f32 = llm.float()
+        assert torch.allclose(f32(x.float()).double(), llm.double()(x), atol=1e-6)
+        far = torch.full((4, 2), 5.0, dtype=D)
+        K = llm.capacity
+        for i in range(K):                              # far points: each needs a unit, capacity doubles
+            llm.grow(far + 0.2 * i)
+        assert llm.capacity > K
+        llm.update(far, q, w, 0.3)
+        fresh = copy.deepcopy(llm)
+        fresh._cache = {}
+        assert torch.equal(llm(x), fresh(x))
