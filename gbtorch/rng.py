@@ -49,17 +49,19 @@ class TrialRNG:
 
     def _block(self, stream: str, kind: str, chunk: int, shape: tuple[int, ...], length: int) -> torch.Tensor:
         sid = zlib.crc32(stream.encode())
-        out = []
-        for b in self.trial_ids:
-            g = torch.Generator().manual_seed(_mix(self.seed, b, sid, chunk))
-            size = (length, *shape)
-            if kind == "normal":
-                out.append(torch.randn(size, generator=g, dtype=self.dtype))
-            else:
-                out.append(torch.rand(size, generator=g, dtype=self.dtype))
-        return torch.stack(out).to(self.device)
+        out = torch.empty((self.trials, length, *shape), dtype=self.dtype)   # filled in place: no stack copy
+        draw = torch.randn if kind == "normal" else torch.rand
+        for i, b in enumerate(self.trial_ids):
+            draw((length, *shape), generator=torch.Generator().manual_seed(_mix(self.seed, b, sid, chunk)), out=out[i])
+        return out.to(self.device)
 
     def _draw(self, stream: str, kind: str, t: int, shape) -> torch.Tensor:
+        block, off = self.chunk(stream, kind, t, shape)
+        return block[:, off]
+
+    def chunk(self, stream: str, kind: str, t: int, shape=()) -> tuple[torch.Tensor, int]:
+        """The (B, CHUNK, *shape) block of `kind` ("normal" or "uniform") draws that holds step t, and t's
+        index in it: a caller may transform a whole block once (e.g. scale it) instead of every step."""
         shape = tuple(shape)
         key = (stream, kind, shape)
         c, off = divmod(int(t), CHUNK)
@@ -67,7 +69,7 @@ class TrialRNG:
         if hit is None or hit[0] != c:
             hit = (c, self._block(stream, kind, c, shape, CHUNK))
             self._cache[key] = hit
-        return hit[1][:, off]
+        return hit[1], off
 
     def normal(self, stream: str, t: int, shape=()) -> torch.Tensor:
         """(B, *shape) standard normals for step t of `stream`."""

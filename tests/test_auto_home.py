@@ -133,7 +133,8 @@ def test_singular_home_warns_and_auto_home_does_not(chain_urdf):
     pcfg = {"urdf": str(chain_urdf), "ee": "tip", "coords": "xy"}
     with pytest.warns(SingularHomeWarning, match=r"nearly singular \(sigma_min\(J\) / reach = 0 < 0.02"):
         plant = C.build_plant({**pcfg, "home": "zero"}, torch.float32)
-    assert plant.home.dtype == torch.float32 and plant._c0.dtype == torch.float32   # the check works on a copy
+    floats = [b for b in plant.buffers() if b.is_floating_point()]                # the check works on a copy
+    assert len(floats) > 3 and all(b.dtype == torch.float32 for b in floats)
     with warnings.catch_warnings():
         warnings.simplefilter("error")                                   # any warning fails the test
         C.build_plant({**pcfg, "home": "auto"}, torch.float32)

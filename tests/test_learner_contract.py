@@ -88,7 +88,7 @@ def test_llm_rules_are_gradient_steps_of_their_losses(rule):
             err = q - ref(x)
             loss = (w * (err * err).sum(-1)).sum()
         else:
-            h = ref._local(z[:, 0])                                            # (B, m, K)
+            h = ref.o + torch.einsum("bmnk,bkn->bmk", ref.W, z[:, 0])          # local models (B, m, K)
             loss = (w[:, None] * a[:, 0] * ((q.unsqueeze(-1) - h) ** 2).sum(1)).sum()
         gW, go = torch.autograd.grad(loss, [ref.W, ref.o])
     assert not torch.equal(g.o, ref.o)
