@@ -153,7 +153,7 @@ class RuleLLM(LocallyLinearMap):
         self._seen = None
         z0, a0 = z[:, 0], a[:, 0]                                            # (B, K, n), (B, K)
         rate = lr.reshape(-1, 1) if torch.is_tensor(lr) else lr
-        gk = self._local(z0)                                                 # (B, m, K)
+        gk = self.o + sum(self.W[:, :, i] * z0[:, None, :, i] for i in range(self.in_dim))   # g_k (B, m, K)
         beta = self._beta()
         if isinstance(beta, float) and beta == 0.0:
             pred = gk
