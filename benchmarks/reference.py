@@ -101,13 +101,15 @@ class LLM:
 
     One unit at x_home with W = 0, o = q_home. A training input d or farther from every prototype becomes
     a unit with o = g(x) and W = d * dg/dx (same output and Jacobian there). Online step with rate eta on
-    w ||q - g(x)||^2 ("gradient") or on w sum_k a_k ||q - (W_k z_k + o_k)||^2 ("local")."""
+    w ||q - g(x)||^2 ("gradient") or on w sum_k a_k ||q - (W_k z_k + o_k)||^2 ("local"); "annealed" as
+    gbtorch/learners/llm.py states it (per-unit blend of the two by experience, with a per-unit rate)."""
 
     def __init__(self, q_home, x_home, d=0.1, rule="local"):
         self.d, self.rule = d, rule
         self.P = np.array([x_home], dtype=float)                            # prototypes (K, n)
         self.W = np.zeros((1, len(q_home), len(x_home)))                    # (K, m, n)
         self.o = np.array([q_home], dtype=float)                            # (K, m)
+        self.c = np.zeros(1)                                                # "annealed": experience per unit
 
     def _parts(self, x):
         z = (x - self.P) / self.d
@@ -136,9 +138,19 @@ class LLM:
             self.P = np.vstack([self.P, x])
             self.W = np.concatenate([self.W, W_new[None]])
             self.o = np.vstack([self.o, o_new])
+            self.c = np.append(self.c, 0.0)
         z, a, h = self._parts(x)
-        err = q - h if self.rule == "local" else np.broadcast_to(q - a @ h, h.shape)
-        step = 2 * eta * w * a[:, None] * err                               # -eta dE/do_k
+        if self.rule == "annealed":                                         # llm.py's "annealed" comment
+            c = self.c
+            beta = c / (c + 50.0)
+            err = q - ((1 - beta)[:, None] * h + beta[:, None] * (a @ h))
+            r = a / (a.max() + (1 - a.max()) * c / (c + 1000.0))
+            rate = eta * np.maximum(1 / (1 + c / 20.0), min(1.0, 0.1 / eta) / np.sqrt(1 + c / 1000.0))
+            step = 2 * rate[:, None] * w * r[:, None] * err
+            self.c = c + a
+        else:
+            err = q - h if self.rule == "local" else np.broadcast_to(q - a @ h, h.shape)
+            step = 2 * eta * w * a[:, None] * err                           # -eta dE/do_k
         self.o = self.o + step
         self.W = self.W + step[:, :, None] * z[:, None, :]                  # -eta dE/dW_k
 

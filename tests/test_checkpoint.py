@@ -224,7 +224,7 @@ def test_resume_other_plants_and_learners(tmp_path, name):
     same_outputs(tmp_path / "full", tmp_path / "cut")
 
 
-@pytest.mark.parametrize("kind", ["polynomial", "mlp"])
+@pytest.mark.parametrize("kind", ["polynomial", "mlp", "annealed-llm"])
 def test_rebuild_is_generic_over_learner_class(tmp_path, kind):
     """Any learner with config() == its constructor arguments comes back from class + config + state_dict."""
     from gbtorch.babbling.online import OnlineGoalBabbling
@@ -236,10 +236,14 @@ def test_rebuild_is_generic_over_learner_class(tmp_path, kind):
         from gbtorch.learners.polynomial import Polynomial as L
 
         learner = L(2, 2, 3, degree=2, home=plant.home)
-    else:
+    elif kind == "mlp":
         from gbtorch.learners.mlp import MLP as L
 
         learner = L(2, 2, 3, hidden=(8,), home=plant.home, seed=3)
+    else:   # the LLM's per-unit experience (resp) is state too, and grows with the units
+        from gbtorch.learners.llm import LocallyLinearMap as L
+
+        learner = L(2, 2, 3, plant.home, plant.home_outcome(), capacity=2, rule="annealed")
     goals = torch.tensor([[0.4, 0.1], [0.6, -0.2]])
     loop = OnlineGoalBabbling(plant, learner, goals, seed=2)
     loop.run_samples(30)

@@ -134,7 +134,7 @@ def alg2_case(trials, rule, sigma_b):
     return plant, params, goals, loop, llm
 
 
-@pytest.mark.parametrize("rule", ["local", "gradient"])
+@pytest.mark.parametrize("rule", ["local", "gradient", "annealed"])
 @pytest.mark.parametrize("trials", [[2], [0, 1, 2]])
 @pytest.mark.parametrize("sigma_b", [None, 0.09])
 def test_algorithm2_matches_reference_sample_by_sample(trials, rule, sigma_b):
@@ -179,7 +179,7 @@ def planar_alg3_case(trials, rule):
     return plant, params, goals, loop, llm, lambda x: x
 
 
-@pytest.mark.parametrize("rule", ["local", "gradient"])
+@pytest.mark.parametrize("rule", ["local", "gradient", "annealed"])
 @pytest.mark.parametrize("trials", [[1], [0, 1, 2]])
 @pytest.mark.parametrize("case", [bha_case, planar_alg3_case], ids=["bha-psi", "planar-limits"])
 def test_algorithm3_matches_reference_sample_by_sample(case, trials, rule):

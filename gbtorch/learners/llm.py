@@ -18,6 +18,10 @@ The price of "local" is precision: it fits each unit to its own neighbourhood an
 leaves a bias where neighbouring units disagree. Measured: planar 20 DOF flattens at ~4.5 mm (the
 gradient rule reached ~1.3 mm by 10^4 movements); UR5 after 3000 movements 0.66 cm vs 0.17 cm. Use
 rule="gradient" where final accuracy matters more than bootstrapping speed at high rates.
+A third rule, "annealed" (see `_update_annealed`), blends the two per unit by its experience with a decaying
+per-unit rate; measured in benchmarks/llm_rules.py (m = 5, eta = 0.5: S50 30; m = 50: S50 46, S90 152, 100
+trials; planar 20 DOF 1.33 mm after 10^4 movements, 8 trials; UR5 0.143 cm after 3000, 10 trials). It is
+held to the NumPy reference like the others but not yet the default (no BHA run yet).
 
 Storage: W (B, m, n, K), o (B, m, K), prototypes (B, K, n); a = normalised responsibilities. Units K are
 the innermost axis everywhere, so every elementwise op runs long inner loops, and offsets z are computed as
@@ -49,8 +53,8 @@ class LocallyLinearMap(Learner):
     def __init__(self, trials: int, in_dim: int, out_dim: int, home, x_home, radius: float = 0.1,
                  capacity: int = 64, max_units: int = 100_000, rule: str = "local", dtype=torch.float32):
         super().__init__(trials, in_dim, out_dim)
-        if rule not in self._ERRORS:
-            raise ValueError(f"LLM rule must be 'local' or 'gradient', got {rule!r}")
+        if rule not in (*self._ERRORS, "annealed"):
+            raise ValueError(f"LLM rule must be 'local', 'gradient' or 'annealed', got {rule!r}")
         if radius <= 0:
             raise ValueError(f"LLM radius must be > 0, got {radius}")
         self.rule = rule
@@ -69,6 +73,8 @@ class LocallyLinearMap(Learner):
         self.register_buffer("prototypes", torch.full((B, K, in_dim), FAR, dtype=dtype))
         self.W = nn.Parameter(torch.zeros(B, out_dim, in_dim, K, dtype=dtype))
         self.o = nn.Parameter(torch.zeros(B, out_dim, K, dtype=dtype))
+        if rule == "annealed":  # c_k: each unit's accumulated responsibility (its experience, in samples)
+            self.register_buffer("resp", torch.zeros(B, K, dtype=dtype))
         with torch.no_grad():
             self.prototypes[:, 0] = x_home
             self.o[:, :, 0] = home
@@ -184,6 +190,8 @@ class LocallyLinearMap(Learner):
             self.prototypes = torch.cat((self.prototypes, self.prototypes.new_full((B, pad, n), FAR)), 1)
             self.W = nn.Parameter(torch.cat((self.W, self.W.new_zeros(B, m, n, pad)), 3))
             self.o = nn.Parameter(torch.cat((self.o, self.o.new_zeros(B, m, pad)), 2))
+            if self.rule == "annealed":
+                self.resp = torch.cat((self.resp, self.resp.new_zeros(B, pad)), 1)
 
     def needs_unit(self, x: torch.Tensor) -> torch.Tensor:
         """(B,) True where x (B, n) is at distance >= d from every prototype of that trial."""
@@ -231,6 +239,8 @@ class LocallyLinearMap(Learner):
         if torch.is_grad_enabled():
             with torch.no_grad():
                 return self.update(x, q, w, lr)
+        if self.rule == "annealed":
+            return self._update_annealed(x, q, w, lr)
         z, neg_sq = self._point_activations(x)                               # (B, 1, n, K), (B, 1, K)
         a = torch.softmax(neg_sq, dim=-1)
         _, Ws, o = self._derived()
@@ -253,6 +263,35 @@ class LocallyLinearMap(Learner):
         out = self._scratch(o)
         h = self._point_outputs(zs, Ws, o, out)
         return (q - (self._blend(h, a) if out is None else h.mul_(a).sum(-1))).unsqueeze(-1)
+
+    # "annealed" (benchmarks/llm_rules.py measured it; not the default yet): with c_k the unit's accumulated
+    # responsibility, beta_k = c_k / (c_k + ANNEAL) moves its error from the local to the blended one, the step
+    # uses r_k = a_k / (a_max + (1 - a_max) c_k / (c_k + FADE)) (a young unit learns as if it were the nearest),
+    # and rate_k = eta max(1 / (1 + c_k / FAST), min(1, LATE / eta) / sqrt(1 + c_k / DECAY)):
+    #   e_k = q - [(1 - beta_k) g_k(x) + beta_k g(x)],  o_k += 2 rate_k w r_k e_k,  W_k += 2 rate_k w r_k e_k z_k^T.
+    # Per unit that is (r_k / a_k) rate_k times the gradient of (1 - beta_k) E_local + beta_k E_w^Q; an
+    # experienced unit takes plain SGD steps on E_w^Q (6.2.3) with a rate falling as 1/sqrt(c_k).
+    ANNEAL, FADE, FAST, LATE, DECAY = 50.0, 1000.0, 20.0, 0.1, 1000.0
+
+    def _update_annealed(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
+        z, neg_sq = self._point_activations(x)
+        a = torch.softmax(neg_sq, dim=-1)[:, 0]                              # (B, K)
+        zs = z[:, 0]                                                         # (B, n, K)
+        c = self.resp
+        gk = self.o + sum(self.W[:, :, i] * zs[:, None, i] for i in range(self.in_dim))   # g_k(x), (B, m, K)
+        g = (a.unsqueeze(1) * gk).sum(-1, keepdim=True)                      # g(x), (B, m, 1)
+        beta = (c / (c + self.ANNEAL)).unsqueeze(1)
+        e = q.unsqueeze(-1) - (gk + beta * (g - gk))
+        amax = a.amax(-1, keepdim=True)
+        r = a / (amax + (1 - amax) * (c / (c + self.FADE)))
+        eta = lr.reshape(-1, 1) if torch.is_tensor(lr) else torch.tensor(float(lr), dtype=a.dtype)
+        late = torch.clamp(self.LATE / eta, max=1.0) * torch.rsqrt(1.0 + c / self.DECAY)
+        rate = eta * torch.maximum(1.0 / (1.0 + c / self.FAST), late)
+        step = (2 * rate * w.reshape(-1, 1) * r).unsqueeze(1) * e            # (B, m, K)
+        self.o.add_(step)
+        for i in range(self.in_dim):
+            self.W[:, :, i].addcmul_(step, zs[:, None, i])
+        c.add_(a)
 
     # rule -> error e_k of the step o_k += 2 eta w a_k e_k, W_k += 2 eta w a_k e_k z_k^T; zs = z.unbind(2) and
     # a at x ((B, 1, K) each), W slices and o as _derived gives them. A new rule is one more entry.
