@@ -84,7 +84,7 @@ def _cat_trials(learners):
     first = learners[0]
     total = sum(l.trials for l in learners)
     out = LocallyLinearMap(total, first.in_dim, first.out_dim, first.home, first.x_home, radius=first.radius,
-                           capacity=first.capacity, dtype=first.home.dtype)
+                           capacity=first.capacity, rule=first.rule, dtype=first.home.dtype)
     states = [l.state_dict() for l in learners]
     merged = {}
     for k, v in states[0].items():
@@ -93,10 +93,10 @@ def _cat_trials(learners):
     return out
 
 
-def psi_llm(groups, dtype):
+def psi_llm(groups, dtype, rule="local"):
     """LLM in internal coordinates for trial groups [(trials, home (m,), x_home (n,))]: the groups may start
     from different homes (the growing BHA starts at half size)."""
-    parts = [LocallyLinearMap(n, 3, 9, h, psi(xh), radius=0.1, dtype=dtype) for n, h, xh in groups]
+    parts = [LocallyLinearMap(n, 3, 9, h, psi(xh), radius=0.1, rule=rule, dtype=dtype) for n, h, xh in groups]
     return InternalCoordinates(_cat_trials(parts))
 
 
@@ -104,7 +104,7 @@ def select_trials(model, idx, dtype):
     """A new psi-LLM holding copies of trials `idx` of `model`."""
     inner = model.inner
     out = LocallyLinearMap(len(idx), 3, 9, inner.home, inner.x_home, radius=inner.radius, capacity=inner.capacity,
-                           dtype=dtype)
+                           rule=inner.rule, dtype=dtype)
     state = {k: (v[idx].clone() if _per_trial(k, v, inner.trials) else v) for k, v in inner.state_dict().items()}
     out.load_state_dict(state)
     return InternalCoordinates(out)
@@ -196,6 +196,7 @@ def main(argv=None):
     ap.add_argument("--check-goals", action="store_true")
     ap.add_argument("--json", help="write all numbers here")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--rule", default="local", choices=["local", "gradient", "annealed"], help="LLM rule")
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     dtype = getattr(torch, a.dtype)
@@ -217,7 +218,7 @@ def main(argv=None):
     stat = BionicHandlingAssistant(dtype=dtype)
     grow = Growth(BionicHandlingAssistant(dtype=dtype), start=switch, end=T)
     plant1 = TrialGroups([stat, grow], [B, B])
-    model = psi_llm([(B, p.home, p.home_outcome()) for p in (stat, grow)], dtype)
+    model = psi_llm([(B, p.home, p.home_outcome()) for p in (stat, grow)], dtype, a.rule)
     loop = OnlineGoalBabbling(plant1, model, goals, params, seed=a.seed, trials=ids + ids)
     groups1 = {"stationary": slice(0, B), "growth": slice(B, 2 * B)}
     frozen, plant, groups = None, plant1, groups1
