@@ -183,8 +183,8 @@ ANNEALED = dict(beta="unit:50", rate="sched:0.1:20:1000", amax="amax:1000")
 
 
 def make_learner(args, trials, n, m, home, x_home, dtype=torch.float32):
-    if args.rule == "annealed":
-        return RuleLLM(trials, n, m, home, x_home, radius=0.1, dtype=dtype, **ANNEALED)
+    if args.rule == "annealed":  # the winner, now in the library (LocallyLinearMap rule="annealed")
+        return LocallyLinearMap(trials, n, m, home, x_home, radius=0.1, rule="annealed", dtype=dtype)
     if args.beta in ("local", "gradient"):
         return LocallyLinearMap(trials, n, m, home, x_home, radius=0.1, rule=args.beta, dtype=dtype)
     return RuleLLM(trials, n, m, home, x_home, radius=0.1, beta=args.beta, rate=args.rate, norm=args.norm,

@@ -274,24 +274,25 @@ class LocallyLinearMap(Learner):
     ANNEAL, FADE, FAST, LATE, DECAY = 50.0, 1000.0, 20.0, 0.1, 1000.0
 
     def _update_annealed(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
-        z, neg_sq = self._point_activations(x)
-        a = torch.softmax(neg_sq, dim=-1)[:, 0]                              # (B, K)
-        zs = z[:, 0]                                                         # (B, n, K)
-        c = self.resp
-        gk = self.o + sum(self.W[:, :, i] * zs[:, None, i] for i in range(self.in_dim))   # g_k(x), (B, m, K)
-        g = (a.unsqueeze(1) * gk).sum(-1, keepdim=True)                      # g(x), (B, m, 1)
-        beta = (c / (c + self.ANNEAL)).unsqueeze(1)
+        z, neg_sq = self._point_activations(x)                               # (B, 1, n, K), (B, 1, K)
+        a = torch.softmax(neg_sq, dim=-1)                                    # (B, 1, K)
+        _, Ws, o = self._derived()
+        zs = z.unbind(2)
+        c = self.resp.unsqueeze(1)                                           # (B, 1, K)
+        gk = self._point_outputs(zs, Ws, o)                                  # g_k(x), (B, m, K)
+        g = self._blend(gk, a).unsqueeze(-1)                                 # g(x), (B, m, 1)
+        beta = c / (c + self.ANNEAL)
         e = q.unsqueeze(-1) - (gk + beta * (g - gk))
         amax = a.amax(-1, keepdim=True)
         r = a / (amax + (1 - amax) * (c / (c + self.FADE)))
-        eta = lr.reshape(-1, 1) if torch.is_tensor(lr) else torch.tensor(float(lr), dtype=a.dtype)
+        eta = lr.reshape(-1, 1, 1) if torch.is_tensor(lr) else torch.tensor(float(lr), dtype=a.dtype)
         late = torch.clamp(self.LATE / eta, max=1.0) * torch.rsqrt(1.0 + c / self.DECAY)
         rate = eta * torch.maximum(1.0 / (1.0 + c / self.FAST), late)
-        step = (2 * rate * w.reshape(-1, 1) * r).unsqueeze(1) * e            # (B, m, K)
-        self.o.add_(step)
-        for i in range(self.in_dim):
-            self.W[:, :, i].addcmul_(step, zs[:, None, i])
-        c.add_(a)
+        step = (2 * rate * w.reshape(-1, 1, 1) * r) * e                      # (B, m, K)
+        o.add_(step)
+        for Wi, zi in zip(Ws, zs):                                           # W_k += step_k z_k^T, by coordinate
+            Wi.addcmul_(step, zi)
+        self.resp.add_(a[:, 0])
 
     # rule -> error e_k of the step o_k += 2 eta w a_k e_k, W_k += 2 eta w a_k e_k z_k^T; zs = z.unbind(2) and
     # a at x ((B, 1, K) each), W slices and o as _derived gives them. A new rule is one more entry.
