@@ -4,7 +4,8 @@ checkpoint.pt and the figures. The command line is gbtorch.train_cli (`gbtorch t
 
 Ctrl-C or SIGTERM stops after the current sample and writes every output, checkpoint included; a second
 Ctrl-C aborts at once (the last periodic checkpoint stays valid). A resumed run gives bit-identical metrics
-and parameters to an uninterrupted one (same device and dtype).
+and parameters to an uninterrupted one (same device and dtype). With `compile=True` (`--compile`, issue 13)
+the loop runs a movement per call (gbtorch.babbling.compiled), so stops and `stop` checks fall on movement ends.
 """
 from __future__ import annotations
 
@@ -98,8 +99,12 @@ class Training:
             self.t_eval = loop.t
         with StopSignals() as signals:
             try:
+                compiled = getattr(loop, "compiled", None) is not None
                 while loop.t < self.total * L:
-                    loop.sample()
+                    if compiled:                  # the rest of this movement in compiled blocks, then the checks
+                        loop.run_samples(L - loop.t % L)
+                    else:
+                        loop.sample()
                     if loop.t % L == 0:
                         self.movement_done(loop.movements)
                     if signals.requested or (stop is not None and stop(loop)):
@@ -169,11 +174,12 @@ class Training:
 
 
 def train(cfg: dict, out, quiet: bool = False, *, resume=None, checkpoint_every: int | None = None,
-          plots: bool = True, stop=None, tensorboard=None) -> dict:
+          plots: bool = True, stop=None, tensorboard=None, compile: bool = False) -> dict:
     """Build the run of `cfg` (or continue `resume`, a checkpoint dict or path; then cfg gives only the run
     settings, e.g. its checkpoint's config with more movements), babble, write the outputs; returns the
     summary. `stop(loop) -> bool` is checked after every sample (tests, sweeps). `tensorboard`: a directory
-    that receives the learning curve as TensorBoard scalars (gbtorch.tblog)."""
+    that receives the learning curve as TensorBoard scalars (gbtorch.tblog). `compile`: run Algorithm 2 with
+    the LLM under torch.compile (`compile_run`; numbers agree with eager to float rounding, not bit for bit)."""
     out = Path(out)
     if tensorboard is not None:
         from .tblog import CurveLogger
@@ -191,6 +197,21 @@ def train(cfg: dict, out, quiet: bool = False, *, resume=None, checkpoint_every:
         history = History(run.history)
     else:
         run, history = build(cfg, device), History()
+    if compile:
+        compile_run(run, quiet)
     training = Training(run, cfg, out, history, quiet, checkpoint_every, tensorboard)
     stopped, hard = training.babble(stop)
     return training.finish(stopped, hard, plots)
+
+
+def compile_run(run, quiet: bool = False) -> None:
+    """Put the run's loop under torch.compile (gbtorch.babbling.compiled); a loop it does not cover is a
+    user error. A backend that cannot compile leaves the loop eager with a warning."""
+    from .babbling.compiled import compile_loop, supported
+
+    why = supported(run.loop)
+    if why:
+        raise ConfigError(f"--compile: {why}; run without --compile")
+    if not quiet:
+        print("compiling the loop (about a minute per graph the first time; cached on disk after)", file=sys.stderr)
+    compile_loop(run.loop)

@@ -71,6 +71,9 @@ def parse_args(argv=None, prog: str | None = None):
     ap.add_argument("--resume", metavar="CHECKPOINT", help="continue the run saved in CHECKPOINT (file or its directory)")
     ap.add_argument("--checkpoint-every", type=int, metavar="N", help="also write checkpoint.pt every N movements")
     ap.add_argument("--no-plots", action="store_true", help="do not write the figures")
+    ap.add_argument("--compile", action="store_true", help="run Algorithm 2 with the llm learner under "
+                    "torch.compile: faster per sample after a one-off compile of a minute or more (cached on disk); "
+                    "numbers agree with eager to float rounding; stops fall on movement ends")
     ap.add_argument("--tensorboard", metavar="DIR", help="also log the learning curve to TensorBoard in DIR "
                     "(needs the tensorboard package)")
     return ap.parse_args(join_negative_values(sys.argv[1:] if argv is None else argv, ("--goals", "--home")))
@@ -157,7 +160,7 @@ def command(argv=None, prog: str | None = None) -> int:
         out = Path(args.out or "runs/latest")
     torch.set_num_threads(max(1, torch.get_num_threads()))
     summary = train(cfg, out, args.quiet, resume=ckpt, checkpoint_every=args.checkpoint_every,
-                    plots=not args.no_plots, tensorboard=args.tensorboard)
+                    plots=not args.no_plots, tensorboard=args.tensorboard, compile=args.compile)
     print(json.dumps(summary, indent=2))     # --quiet hides progress only, never the result
     return 130 if summary["interrupted"] else 0
 

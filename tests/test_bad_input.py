@@ -333,3 +333,10 @@ def test_eval_goals_auto_and_negative_values(capsys, ckpt):
     assert json.loads(capsys.readouterr().out)["goals"]["count"] == 9
     assert evaluation.main([str(ckpt), "--goals", "auto:0.1", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["goals"]["count"] == 25                   # 5 x 5 around home
+
+
+@pytest.mark.parametrize("argv, words", [(["--learner", "poly"], ["--compile", "LocallyLinearMap", "Polynomial"]),
+                                         ([str(ROOT / "robots" / "bha.toml")], ["--compile", "Algorithm 2"])])
+def test_compile_of_a_loop_it_does_not_cover(capsys, tmp_path, argv, words):
+    """--compile covers Algorithm 2 with the LLM; anything else is a one-line error before any compiling."""
+    fails(capsys, T.main, [*argv, "--compile", *TINY, "--out", tmp_path], *words)

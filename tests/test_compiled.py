@@ -7,6 +7,7 @@ Each case compiles for 0.5-1.5 minutes on a CPU, so the file runs only with GBTO
 NumPy reference by tests/test_reference.py.
 """
 import os
+from pathlib import Path
 
 import pytest
 import torch
@@ -130,3 +131,29 @@ def test_compiled_trials_depend_on_the_batch_only_at_rounding():
         if k in ("W", "o", "P"):
             w = w[..., : v.shape[-1]] if k != "P" else w[:, : v.shape[1]]
         torch.testing.assert_close(v.detach(), w.detach(), rtol=1e-9, atol=1e-11)
+
+
+def _train_rows(tmp_path, name, compile, stop=None):
+    from gbtorch import config as C
+    from gbtorch.train import train
+
+    cfg = C.load_preset(Path(__file__).resolve().parents[1] / "robots" / "planar5.toml")
+    cfg["run"].update(trials=2, movements=12, eval_every=4, dtype="float64")
+    summary = train(cfg, tmp_path / name, quiet=True, plots=False, compile=compile, stop=stop)
+    rows = (tmp_path / name / "metrics.csv").read_text().splitlines()[1:]
+    return summary, torch.tensor([[float(v) for v in r.split(",")] for r in rows], dtype=D64)
+
+
+def test_train_compile_gives_the_eager_metrics_and_stops_at_movement_ends(tmp_path):
+    """`train --compile`: the same learning curve as eager to rounding (float64), and a stop request during a
+    movement takes effect at that movement's end."""
+    eager, e_rows = _train_rows(tmp_path, "eager", False)
+    loops = []
+    comp, c_rows = _train_rows(tmp_path, "comp", True, stop=lambda loop: loops.append(loop) and False)
+    assert getattr(loops[0], "compiled", None) is not None and len(loops) == 12     # compiled, checked per movement
+    assert e_rows.shape == c_rows.shape == (4, 8) and eager["samples"] == comp["samples"]
+    torch.testing.assert_close(c_rows, e_rows, rtol=1e-9, atol=1e-12)
+    assert e_rows[-1, 2] < 0.8 * e_rows[0, 2]                               # it learned: the curve is not flat
+    stopped, _ = _train_rows(tmp_path, "stop", True, stop=lambda loop: loop.t >= 137)
+    L = 25
+    assert stopped["interrupted"] and stopped["samples"] == (137 // L + 1) * L

@@ -83,15 +83,22 @@ def traceable(plant) -> bool:
     return type(plant) is PlanarArm or (type(plant) is UrdfPlant and plant.backend == "fused")
 
 
+def supported(loop) -> str:
+    """Why the loop cannot be compiled ("" when it can): Algorithm 2 with the LocallyLinearMap learner only."""
+    if type(loop) is not OnlineGoalBabbling:
+        return f"compile supports Algorithm 2 (OnlineGoalBabbling), got {type(loop).__name__}"
+    if type(loop.learner) is not LocallyLinearMap:
+        return f"compile supports the LocallyLinearMap learner (llm), got {type(loop.learner).__name__}"
+    return ""
+
+
 class CompiledSteps:
     """The compiled samples of one OnlineGoalBabbling loop (installed by `compile_loop`)."""
 
     def __init__(self, loop: OnlineGoalBabbling, options: dict | None = None):
-        if type(loop) is not OnlineGoalBabbling:
-            raise TypeError(f"compile supports Algorithm 2 (OnlineGoalBabbling), got {type(loop).__name__}; run it eager")
-        if type(loop.learner) is not LocallyLinearMap:
-            raise TypeError(f"compile supports the LocallyLinearMap learner, got {type(loop.learner).__name__}; "
-                            "run it eager")
+        why = supported(loop)
+        if why:
+            raise TypeError(f"{why}; run it eager")
         self.loop = loop
         kw = {"dynamic": False, "fullgraph": True, "options": {**OPTIONS, **(options or {})}}
         L, dt, dev = loop.params.L, loop.x_prev.dtype, loop.x_prev.device
