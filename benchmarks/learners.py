@@ -34,6 +34,8 @@ MARKS = (100, 1000, 3000)
 LEARNERS = {
     "llm-local": {"type": "llm", "rule": "local"},
     "llm-gradient": {"type": "llm", "rule": "gradient"},
+    "llm-annealed": {"type": "llm", "rule": "annealed"},
+    "llm-blend": {"type": "llm", "rule": "blend"},
     "poly": {"type": "poly"},
     "mlp": {"type": "mlp"},
     "user-net": {"type": "learners:make_net"},

@@ -9,6 +9,7 @@ evaluation, so a run stopped early still leaves its numbers.
 
     python benchmarks/long_run.py                        # 10^5 movements, 1 trial (~70 min on one core)
     python benchmarks/long_run.py --movements 10000      # the short version
+    python benchmarks/long_run.py --trials 8 --rule blend --compile    # a rule, under torch.compile
 """
 from __future__ import annotations
 
@@ -63,13 +64,21 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--tol", type=float, default=1.10, help="allowed rise of a decade's median D^X (x previous)")
     ap.add_argument("--out", default="runs/long_run")
+    ap.add_argument("--rule", help="LLM rule instead of the preset's (local, gradient, annealed, blend)")
+    ap.add_argument("--compile", action="store_true", help="run the loop under torch.compile (gbtorch.babbling.compiled)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     cfg = C.load_preset(args.preset)
+    if args.rule:
+        cfg.setdefault("learner", {})["rule"] = args.rule
     plant = C.build_plant(cfg["plant"])
     goals = C.build_goals(cfg["goals"], plant.outcome_dim, C.coords_of(plant))
     learner = C.build_learner(cfg.get("learner", {}), args.trials, plant)
     loop = make_loop(plant, learner, goals, C.build_params(cfg.get("babbling", {})), seed=args.seed)
+    if args.compile:
+        from gbtorch.babbling.compiled import compile_loop
+
+        compile_loop(loop)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     marks, curve, rows = [], [], []

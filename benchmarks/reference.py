@@ -101,8 +101,9 @@ class LLM:
 
     One unit at x_home with W = 0, o = q_home. A training input d or farther from every prototype becomes
     a unit with o = g(x) and W = d * dg/dx (same output and Jacobian there). Online step with rate eta on
-    w ||q - g(x)||^2 ("gradient") or on w sum_k a_k ||q - (W_k z_k + o_k)||^2 ("local"); "annealed" as
-    gbtorch/learners/llm.py states it (per-unit blend of the two by experience, with a per-unit rate)."""
+    w ||q - g(x)||^2 ("gradient") or on w sum_k a_k ||q - (W_k z_k + o_k)||^2 ("local"); "annealed" and
+    "blend" as gbtorch/learners/llm.py states them (per-unit blend of the two by experience, with a per-unit
+    rate; "blend" boosts young units only at rates above 0.1)."""
 
     def __init__(self, q_home, x_home, d=0.1, rule="local"):
         self.d, self.rule = d, rule
@@ -140,11 +141,14 @@ class LLM:
             self.o = np.vstack([self.o, o_new])
             self.c = np.append(self.c, 0.0)
         z, a, h = self._parts(x)
-        if self.rule == "annealed":                                         # llm.py's "annealed" comment
+        if self.rule in ("annealed", "blend"):                             # llm.py's "annealed" comment
             c = self.c
             beta = c / (c + 50.0)
             err = q - ((1 - beta)[:, None] * h + beta[:, None] * (a @ h))
-            r = a / (a.max() + (1 - a.max()) * c / (c + 1000.0))
+            settled = c / (c + 1000.0)                                      # 1: the unit no longer boosted
+            if self.rule == "blend":                                        # the boost: none at eta <= 0.1
+                settled = 1 - (1 - settled) * min(1.0, max(0.0, eta / 0.1 - 1))
+            r = a / (a.max() + (1 - a.max()) * settled)
             rate = eta * np.maximum(1 / (1 + c / 20.0), min(1.0, 0.1 / eta) / np.sqrt(1 + c / 1000.0))
             step = 2 * rate[:, None] * w * r[:, None] * err
             self.c = c + a

@@ -35,7 +35,7 @@ def _state(loop):
     g, K = loop.learner, int(loop.learner.count.max())
     return {"W": g.W[..., :K], "o": g.o[..., :K], "P": g.prototypes[:, :K], "count": g.count, "ab": loop.perturbation.ab,
             "x_prev": loop.x_prev, "q_prev": loop.q_prev, "x_end": loop.x_end, "gd": loop.goal_directed,
-            **({"resp": g.resp[:, :K]} if g.rule == "annealed" else {})}
+            **({"resp": g.resp[:, :K]} if g.rule in ("annealed", "blend") else {})}
 
 
 def _assert_close(a, b, rtol=1e-9, atol=1e-11):
@@ -48,7 +48,7 @@ def _assert_close(a, b, rtol=1e-9, atol=1e-11):
             assert torch.equal(v, w), k
 
 
-@pytest.mark.parametrize("rule", ["local", "gradient", "annealed"])
+@pytest.mark.parametrize("rule", ["local", "gradient", "annealed", "blend"])
 def test_compiled_follows_the_eager_loop_movement_by_movement(rule):
     eager, comp = _loop(rule=rule), compile_loop(_loop(rule=rule))
     assert comp.compiled.fused and comp.compiled.block == 5         # the plant inside, 5 samples per call

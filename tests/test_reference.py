@@ -123,22 +123,23 @@ def coverage(rf):
 ALG2_SAMPLES = 600
 
 
-def alg2_case(trials, rule, sigma_b):
+def alg2_case(trials, rule, sigma_b, lr=0.1):
     plant = PlanarArm(5, dtype=D64)
     s = planar_sigma(5)
     params = OnlineParams(sigma=s, sigma_delta=0.1 * s, sigma_b=sigma_b, sigma_delta_b=None if sigma_b is None else
-                          0.1 * sigma_b, p_home=0.3, lr=0.1)
+                          0.1 * sigma_b, p_home=0.3, lr=lr)
     goals = planar_grid_goals(D64)
     llm = LocallyLinearMap(len(trials), 2, 5, plant.home, plant.home_outcome(), radius=0.1, rule=rule, dtype=D64)
     loop = OnlineGoalBabbling(plant, llm, goals, params, seed=4, trials=trials)
     return plant, params, goals, loop, llm
 
 
-@pytest.mark.parametrize("rule", ["local", "gradient", "annealed"])
+@pytest.mark.parametrize("rule, lr", [("local", 0.1), ("gradient", 0.1), ("annealed", 0.1), ("blend", 0.1),
+                                      ("blend", 0.15), ("blend", 0.3)])    # blend: no, half and full boost
 @pytest.mark.parametrize("trials", [[2], [0, 1, 2]])
 @pytest.mark.parametrize("sigma_b", [None, 0.09])
-def test_algorithm2_matches_reference_sample_by_sample(trials, rule, sigma_b):
-    plant, p, goals, loop, llm = alg2_case(trials, rule, sigma_b)
+def test_algorithm2_matches_reference_sample_by_sample(trials, rule, lr, sigma_b):
+    plant, p, goals, loop, llm = alg2_case(trials, rule, sigma_b, lr)
     gb = trace_gbtorch(loop, llm, ALG2_SAMPLES)
     q_home, x_home = plant.home.numpy(), plant.home_outcome().numpy()
     for b, tid in enumerate(trials):
@@ -179,7 +180,7 @@ def planar_alg3_case(trials, rule):
     return plant, params, goals, loop, llm, lambda x: x
 
 
-@pytest.mark.parametrize("rule", ["local", "gradient", "annealed"])
+@pytest.mark.parametrize("rule", ["local", "gradient", "annealed", "blend"])
 @pytest.mark.parametrize("trials", [[1], [0, 1, 2]])
 @pytest.mark.parametrize("case", [bha_case, planar_alg3_case], ids=["bha-psi", "planar-limits"])
 def test_algorithm3_matches_reference_sample_by_sample(case, trials, rule):

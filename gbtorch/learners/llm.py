@@ -42,8 +42,8 @@ class LocallyLinearMap(Learner):
     def __init__(self, trials: int, in_dim: int, out_dim: int, home, x_home, radius: float = 0.1,
                  capacity: int = 64, max_units: int = 100_000, rule: str = "local", dtype=torch.float32):
         super().__init__(trials, in_dim, out_dim)
-        if rule not in (*self._ERRORS, "annealed"):
-            raise ValueError(f"LLM rule must be 'local', 'gradient' or 'annealed', got {rule!r}")
+        if rule not in (*self._ERRORS, *self.EXPERIENCED):
+            raise ValueError(f"LLM rule must be 'local', 'gradient', 'annealed' or 'blend', got {rule!r}")
         if radius <= 0:
             raise ValueError(f"LLM radius must be > 0, got {radius}")
         self.rule = rule
@@ -62,7 +62,7 @@ class LocallyLinearMap(Learner):
         self.register_buffer("prototypes", torch.full((B, K, in_dim), FAR, dtype=dtype))
         self.W = nn.Parameter(torch.zeros(B, out_dim, in_dim, K, dtype=dtype))
         self.o = nn.Parameter(torch.zeros(B, out_dim, K, dtype=dtype))
-        if rule == "annealed":  # c_k: each unit's accumulated responsibility (its experience, in samples)
+        if rule in self.EXPERIENCED:  # c_k: each unit's accumulated responsibility (its experience, in samples)
             self.register_buffer("resp", torch.zeros(B, K, dtype=dtype))
         with torch.no_grad():
             self.prototypes[:, 0] = x_home
@@ -179,7 +179,7 @@ class LocallyLinearMap(Learner):
             self.prototypes = torch.cat((self.prototypes, self.prototypes.new_full((B, pad, n), FAR)), 1)
             self.W = nn.Parameter(torch.cat((self.W, self.W.new_zeros(B, m, n, pad)), 3))
             self.o = nn.Parameter(torch.cat((self.o, self.o.new_zeros(B, m, pad)), 2))
-            if self.rule == "annealed":
+            if self.rule in self.EXPERIENCED:
                 self.resp = torch.cat((self.resp, self.resp.new_zeros(B, pad)), 1)
 
     def needs_unit(self, x: torch.Tensor) -> torch.Tensor:
@@ -228,7 +228,7 @@ class LocallyLinearMap(Learner):
         if torch.is_grad_enabled():
             with torch.no_grad():
                 return self.update(x, q, w, lr)
-        if self.rule == "annealed":
+        if self.rule in self.EXPERIENCED:
             return self._update_annealed(x, q, w, lr)
         z, neg_sq = self._point_activations(x)                               # (B, 1, n, K), (B, 1, K)
         a = torch.softmax(neg_sq, dim=-1)
@@ -253,14 +253,19 @@ class LocallyLinearMap(Learner):
         h = self._point_outputs(zs, Ws, o, out)
         return (q - (self._blend(h, a) if out is None else h.mul_(a).sum(-1))).unsqueeze(-1)
 
-    # "annealed" (benchmarks/llm_rules.py measured it; not the default yet): with c_k the unit's accumulated
-    # responsibility, beta_k = c_k / (c_k + ANNEAL) moves its error from the local to the blended one, the step
-    # uses r_k = a_k / (a_max + (1 - a_max) c_k / (c_k + FADE)) (a young unit learns as if it were the nearest),
-    # and rate_k = eta max(1 / (1 + c_k / FAST), min(1, LATE / eta) / sqrt(1 + c_k / DECAY)):
+    # "annealed" and "blend" (benchmarks/llm_rules.py, issue 11): with c_k the unit's accumulated responsibility,
+    # beta_k = c_k / (c_k + ANNEAL) moves its error from the local to the blended one, the step uses
+    # r_k = a_k / (a_max + (1 - a_max) s_k) (a young unit learns as if it were the nearest while s_k < 1), and
+    # rate_k = eta max(1 / (1 + c_k / FAST), min(1, LATE / eta) / sqrt(1 + c_k / DECAY)):
     #   e_k = q - [(1 - beta_k) g_k(x) + beta_k g(x)],  o_k += 2 rate_k w r_k e_k,  W_k += 2 rate_k w r_k e_k z_k^T.
     # Per unit that is (r_k / a_k) rate_k times the gradient of (1 - beta_k) E_local + beta_k E_w^Q; an
     # experienced unit takes plain SGD steps on E_w^Q (6.2.3) with a rate falling as 1/sqrt(c_k).
+    # "annealed": s_k = c_k / (c_k + FADE), the young-unit boost at every rate. "blend": the boost only belongs
+    # to the fast transient of high rates, s_k = 1 - (1 - c_k / (c_k + FADE)) clamp(eta / LATE - 1, 0, 1): none
+    # for eta <= LATE (on the BHA at eta = 0.05 the boost cost 0.44 -> 0.84 cm after 45000 samples), annealed's
+    # for eta >= 2 LATE.
     ANNEAL, FADE, FAST, LATE, DECAY = 50.0, 1000.0, 20.0, 0.1, 1000.0
+    EXPERIENCED = ("annealed", "blend")         # the rules that keep c_k (`resp`)
 
     def _update_annealed(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
         z, neg_sq = self._point_activations(x)                               # (B, 1, n, K), (B, 1, K)
@@ -273,8 +278,11 @@ class LocallyLinearMap(Learner):
         beta = c / (c + self.ANNEAL)
         e = q.unsqueeze(-1) - (gk + beta * (g - gk))
         amax = a.amax(-1, keepdim=True)
-        r = a / (amax + (1 - amax) * (c / (c + self.FADE)))
         eta = lr.reshape(-1, 1, 1) if torch.is_tensor(lr) else torch.tensor(float(lr), dtype=a.dtype)
+        s = c / (c + self.FADE)
+        if self.rule == "blend":
+            s = 1 - (1 - s) * torch.clamp(eta / self.LATE - 1, 0.0, 1.0)
+        r = a / (amax + (1 - amax) * s)
         late = torch.clamp(self.LATE / eta, max=1.0) * torch.rsqrt(1.0 + c / self.DECAY)
         rate = eta * torch.maximum(1.0 / (1.0 + c / self.FAST), late)
         step = (2 * rate * w.reshape(-1, 1, 1) * r) * e                      # (B, m, K)

@@ -1,6 +1,6 @@
 """The LLM's online step (llm.py) as pure functions of its tensors, branchless, for torch.compile (issue 13).
 
-Same formulas as LocallyLinearMap's eager path (thesis Sec. 6.2.3; rules "local", "gradient", "annealed"):
+Same formulas as LocallyLinearMap's eager path (thesis Sec. 6.2.3; rules "local", "gradient", "annealed", "blend"):
 z_k = (x - p_k)/d, a = softmax(-||z_k||^2), g_k = W_k z_k + o_k, g = sum_k a_k g_k. Unit insertion is
 written without a branch: every sample computes g(x) and the Jacobian J(x), and the trials whose x is d or
 farther from all their prototypes write p = x, o = g(x), W = d J(x) into slot count[b] by a mask, so the
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import torch
 
-ANNEAL, FADE, FAST, LATE, DECAY = 50.0, 1000.0, 20.0, 0.1, 1000.0     # LocallyLinearMap's "annealed" constants
+ANNEAL, FADE, FAST, LATE, DECAY = 50.0, 1000.0, 20.0, 0.1, 1000.0     # LocallyLinearMap's "annealed"/"blend" constants
 
 
 def offsets(x: torch.Tensor, PT: torch.Tensor, d: float):
@@ -38,7 +38,7 @@ def forward(x: torch.Tensor, PT: torch.Tensor, W: torch.Tensor, o: torch.Tensor,
 
 def learn(x, q, w, lr, PT, W, o, count, resp, d: float, rule: str):
     """Insert a unit where x is new, then one step of `rule` on (x, q) with weight w (B,); lr a float or (B,).
-    Returns the new (PT, W, o, count, resp) (resp None unless rule == "annealed")."""
+    Returns the new (PT, W, o, count, resp) (resp None unless rule is "annealed" or "blend")."""
     K = PT.shape[2]
     z, neg = offsets(x, PT, d)
     need = neg.amax(-1) <= -1.0                                        # ||z_k|| >= 1 for every k
@@ -62,14 +62,17 @@ def learn(x, q, w, lr, PT, W, o, count, resp, d: float, rule: str):
     elif rule == "gradient":
         e = q - (h * a.unsqueeze(1)).sum(-1)
         step = (2 * rate * w.reshape(-1, 1, 1)) * a.unsqueeze(1) * e.unsqueeze(-1)
-    else:                                                              # "annealed", llm.py's _update_annealed
+    else:                                                    # "annealed" / "blend", llm.py's _update_annealed
         c = resp.unsqueeze(1)
         a1 = a.unsqueeze(1)
         gb = (h * a1).sum(-1, keepdim=True)
         e = q.unsqueeze(-1) - (h + c / (c + ANNEAL) * (gb - h))
         amax = a1.amax(-1, keepdim=True)
-        r = a1 / (amax + (1 - amax) * (c / (c + FADE)))
         eta = rate if torch.is_tensor(rate) else torch.tensor(float(rate), dtype=a.dtype, device=a.device)
+        s = c / (c + FADE)
+        if rule == "blend":
+            s = 1 - (1 - s) * torch.clamp(eta / LATE - 1, 0.0, 1.0)
+        r = a1 / (amax + (1 - amax) * s)
         late = torch.clamp(LATE / eta, max=1.0) * torch.rsqrt(1.0 + c / DECAY)
         rate_k = eta * torch.maximum(1.0 / (1.0 + c / FAST), late)
         step = (2 * rate_k * w.reshape(-1, 1, 1) * r) * e
