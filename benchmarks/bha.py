@@ -271,7 +271,7 @@ def main(argv=None):
     ap.add_argument("--check-goals", action="store_true")
     ap.add_argument("--json", help="write all numbers here")
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--rule", default="local", choices=["local", "gradient", "annealed"], help="LLM rule")
+    ap.add_argument("--rule", default="local", choices=["local", "gradient", "annealed", "blend"], help="LLM rule")
     a = ap.parse_args(argv)
     a.controllers = [c.strip() for c in a.controllers.split(",") if c.strip()]
     bad = [c for c in a.controllers if c not in CONTROLLERS]

@@ -31,7 +31,7 @@ def main(argv=None):
     ap.add_argument("--dofs", type=int, nargs="+", default=[2, 5, 10, 20, 50])
     ap.add_argument("--rates", type=float, nargs="+", default=[0.01, 0.1, 0.5])
     ap.add_argument("--movements", type=int, default=1000, help="movements for eta >= 0.1 (x3 for eta < 0.1)")
-    ap.add_argument("--rule", default="local", choices=["local", "gradient", "annealed", "blend"])
+    ap.add_argument("--rule", default="blend", choices=["local", "gradient", "annealed", "blend"])
     ap.add_argument("--plant", default="planar", choices=["planar", "urdf"])
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)

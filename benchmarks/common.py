@@ -25,7 +25,7 @@ def planar_plant(m: int, kind: str = "planar", dtype=torch.float32):
     return plant
 
 
-def planar_loop(m: int, trials: int, lr: float = 0.1, seed: int = 0, kind: str = "planar", rule: str = "local",
+def planar_loop(m: int, trials: int, lr: float = 0.1, seed: int = 0, kind: str = "planar", rule: str = "blend",
                 dtype=torch.float32) -> OnlineGoalBabbling:
     """Ch. 6 setup: sigma by (6.14), sigma_delta = 0.1 sigma, d = 0.1, L = 25, p_home = 0.1, 5x5 goals."""
     plant = planar_plant(m, kind, dtype)

@@ -284,8 +284,8 @@ def epoch_goal_babbling(step, g, goals, q_home, x_home, epochs, path, variation,
     return g
 
 
-def _speed(m: int = 20, samples: int = 5000) -> float:
-    """Samples/s of Algorithm 2 with the LLM on the ch. 6 planar arm (the NumPy yardstick)."""
+def _speed(m: int = 20, samples: int = 5000, rule: str = "blend") -> float:
+    """Samples/s of Algorithm 2 with the LLM (`rule`) on the ch. 6 planar arm (the NumPy yardstick)."""
     from itertools import product
 
     goals = np.array(list(product([0.10, 0.25, 0.40, 0.55, 0.70], [-0.30, -0.15, 0.0, 0.15, 0.30])))
@@ -293,7 +293,7 @@ def _speed(m: int = 20, samples: int = 5000) -> float:
     x_home = planar_fk(q_home)
     s = 0.05 * math.sqrt(3) / math.sqrt((m + 1) / 2)
     t0 = time.perf_counter()
-    online_goal_babbling(lambda q: (q, planar_fk(q)), LLM(q_home, x_home), goals, q_home, x_home, samples,
+    online_goal_babbling(lambda q: (q, planar_fk(q)), LLM(q_home, x_home, rule=rule), goals, q_home, x_home, samples,
                          NumpyDraws(0), sigma=s, sigma_delta=0.1 * s)
     return samples / (time.perf_counter() - t0)
 

@@ -47,14 +47,14 @@ def rate(fn, seconds: float, warm: int = 20) -> float:
     return n / (time.process_time() - t0)
 
 
-def numpy_rate(m: int, samples: int = 3000) -> float:
+def numpy_rate(m: int, samples: int = 3000, rule: str = "blend") -> float:
     """The NumPy reference's samples per CPU second (Algorithm 2, LLM, planar arm, `samples` samples from scratch)."""
     t0 = time.process_time()
-    reference._speed(m, samples)
+    reference._speed(m, samples, rule)
     return samples / (time.process_time() - t0)
 
 
-def loop_row(m: int, B: int, seconds: float, compiled: bool, rounds: int = 3):
+def loop_row(m: int, B: int, seconds: float, compiled: bool, rounds: int = 3, rule: str = "blend"):
     """Rates {planar, urdf, [compiled], numpy} and the ratios {urdf, [compiled]} / NumPy for one row. gbtorch's
     loops are warmed up by 100 movements (10 at B > 100); the URDF loops and the NumPy reference then alternate
     `rounds` times and each ratio is the median of the per-round ratios, so a change in the machine's load hits
@@ -64,7 +64,7 @@ def loop_row(m: int, B: int, seconds: float, compiled: bool, rounds: int = 3):
     kinds = ("planar", "urdf", "compiled") if compiled else ("planar", "urdf")
     loops = {}
     for kind in kinds:
-        loops[kind] = planar_loop(m, B, kind="planar" if kind == "planar" else "urdf")
+        loops[kind] = planar_loop(m, B, kind="planar" if kind == "planar" else "urdf", rule=rule)
         if kind == "compiled":
             compile_loop(loops[kind])
         loops[kind].run_movements(100 if B <= 100 else 10)
@@ -73,7 +73,7 @@ def loop_row(m: int, B: int, seconds: float, compiled: bool, rounds: int = 3):
     with torch.no_grad():
         rates = {"planar": [per_call["planar"] * rate(calls["planar"], seconds)]}
         for _ in range(rounds):
-            rates.setdefault("numpy", []).append(numpy_rate(m))
+            rates.setdefault("numpy", []).append(numpy_rate(m, rule=rule))
             for k in kinds[1:]:
                 rates.setdefault(k, []).append(per_call[k] * rate(calls[k], seconds / rounds, warm=2 if k == "compiled" else 20))
     med = {k: sorted(v)[len(v) // 2] for k, v in rates.items()}
@@ -81,7 +81,7 @@ def loop_row(m: int, B: int, seconds: float, compiled: bool, rounds: int = 3):
     return med, ratios
 
 
-def loop_table(dofs, batches, seconds, compiled=False):
+def loop_table(dofs, batches, seconds, compiled=False, rule="blend"):
     print("# whole loop (Alg. 2, LLM, one learning step per sample), trial-samples per CPU second; NumPy =")
     print("# benchmarks/reference.py (one trial at the same m), alternated with the URDF loops 3 times: medians,")
     print("# ratios = median ratios; 'compiled' = the URDF loop under gbtorch.babbling.compiled (torch.compile)")
@@ -89,7 +89,7 @@ def loop_table(dofs, batches, seconds, compiled=False):
     print(head + f" {'NumPy ref':>10} {'URDF/NumPy':>10}" + (f" {'comp/NumPy':>10}" if compiled else "") + "  target")
     for m in dofs:
         for B in batches:
-            med, ratios = loop_row(m, B, seconds, compiled)
+            med, ratios = loop_row(m, B, seconds, compiled, rule=rule)
             target = TARGET.get(B) if (B != 1 or m == 20) else None
             best = max(ratios.values())
             mark = "" if target is None else f">= {target:g} {'met' if best >= target else 'MISSED'}"
@@ -135,11 +135,12 @@ def step_table(dofs, batches, seconds, presets):
             print(f"{label:>8} {B:>5} {us[0]:10.1f} {us[1]:9.1f} {us[2]:9.1f} {us[1] / us[0]:11.2f}", flush=True)
 
 
-def memory(movements: int = 1000, B: int = 1000, m: int = 50, every: int = 25, compiled: bool = False) -> None:
+def memory(movements: int = 1000, B: int = 1000, m: int = 50, every: int = 25, compiled: bool = False,
+           rule: str = "blend") -> None:
     """Peak resident set size (getrusage) of a fresh process while B trials at m DOF (URDF) run `movements`
     movements; printed every `every` movements, so a run cut short still tells how far it got."""
     t0 = time.perf_counter()
-    loop = planar_loop(m, B, kind="urdf")
+    loop = planar_loop(m, B, kind="urdf", rule=rule)
     if compiled:
         from gbtorch.babbling.compiled import compile_loop
 
@@ -161,11 +162,13 @@ def main(argv=None):
     ap.add_argument("--no-presets", action="store_true", help="skip the 7-DOF presets in the plant table")
     ap.add_argument("--memory", action="store_true", help="only the peak-RSS run (B = 1000, m = 50, 1000 movements)")
     ap.add_argument("--compile", action="store_true", help="also the URDF loop under torch.compile (compiled.py)")
+    ap.add_argument("--rule", default="blend", help="the LLM rule of every loop and of the NumPy reference (default: "
+                    "the run default, blend)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     if args.memory:
-        return memory(compiled=args.compile)
-    loop_table(args.dofs, args.batches, args.seconds, args.compile)
+        return memory(compiled=args.compile, rule=args.rule)
+    loop_table(args.dofs, args.batches, args.seconds, args.compile, args.rule)
     print()
     step_table(args.dofs, args.batches, args.seconds, not args.no_presets)
 

@@ -22,8 +22,10 @@ def _train(*args, cwd=ROOT):
 
 
 @pytest.mark.parametrize("args,ref", [
-    (["robots/planar5.toml", "--trials", "4", "--movements", "50", "--seed", "1"], "planar5_metrics.csv"),
-    # the preset as it was at 5fd1412 (robots/bha.toml has since changed its LLM radius): this pins the code
+    # the presets as they were at 5fd1412, with the LLM rule of then ("local"; the run default is now "blend",
+    # and robots/bha.toml has changed its LLM radius): this pins the code, not the presets
+    (["tests/fixtures/main_5fd1412/planar5.toml", "--trials", "4", "--movements", "50", "--seed", "1"],
+     "planar5_metrics.csv"),
     (["tests/fixtures/main_5fd1412/bha.toml", "--trials", "2", "--movements", "20"], "bha_metrics.csv"),
 ])
 def test_metrics_byte_identical_to_main_5fd1412(tmp_path, args, ref):

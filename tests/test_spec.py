@@ -145,3 +145,17 @@ def test_a_new_plant_type_is_one_class_and_its_registration(monkeypatch, tmp_pat
     same_run(run, restore(tmp_path / "c.pt"), x)
     with pytest.raises(CheckpointError, match="differs in l1"):
         restore(tmp_path / "c.pt", plant=TwoLink(0.6))
+
+
+@pytest.mark.parametrize("preset", ["planar5", "bha"])
+def test_llm_run_default_rule_is_blend_and_a_preset_can_pin_another(preset):
+    """A preset without a rule gets the run default "blend" (issue 11); `rule = ...` in [learner] overrides it,
+    and the constructor's own default stays "local" (old checkpoints record it)."""
+    from gbtorch.learners.llm import LocallyLinearMap
+
+    cfg = C.load_preset(ROOT / "robots" / f"{preset}.toml")
+    cfg["run"]["trials"] = 1
+    assert "rule" not in cfg["learner"] and build(cfg).model.rule == "blend"      # the model: the LLM (on psi)
+    cfg["learner"]["rule"] = "gradient"
+    assert build(cfg).model.rule == "gradient"
+    assert LocallyLinearMap(1, 2, 2, [0.0, 0.0], [0.0, 0.0]).rule == "local"

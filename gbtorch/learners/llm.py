@@ -5,15 +5,16 @@ Starts with one unit at p_1 = f(q_home), W_1 = 0, o_1 = q_home. A training input
 from every prototype becomes a new prototype with o = g(x) and W = d J(x), which leaves g(x) and its
 Jacobian J(x) unchanged (the 1/d input scaling is why W carries the factor d).
 
-Two online rules (`rule`), both one gradient step of a weighted action error with rate eta:
-"local" (default) fits every local model to the sample with its responsibility as weight,
+Online rules (`rule`), each a gradient step of a weighted action error with rate eta:
+"local" (the constructor's default) fits every local model to the sample with its responsibility as weight,
 E = w sum_k a_k ||q - g_k(x)||^2, so o_k += 2 eta w a_k (q - g_k(x)) and W_k += 2 eta w a_k (q - g_k(x)) z_k^T
 — the classic locally linear learning of [Ritter 1991] that Sec. 6.2.3 builds on. "gradient" is the
 gradient of E_w^Q = w ||q - g(x)||^2 on the blended output, o_k += 2 eta w a_k (q - g(x)).
 "local" bootstraps fastest at high rates; its price is precision (each unit fits its own neighbourhood
-and the blend keeps a bias where neighbours disagree), so use rule="gradient" where final accuracy matters
-more. A third rule, "annealed" (`_update_annealed`), blends the two per unit by its experience with a
-decaying per-unit rate. The measured numbers of all three are in README.md (learners table) and
+and the blend keeps a bias where neighbours disagree); "gradient" is precise but slow to bootstrap.
+"annealed" and "blend" (`_update_annealed`) move each unit from the local to the gradient error as it gains
+experience, with a decaying per-unit rate; "blend" (the run default of every preset, gbtorch/spec/learners.py)
+boosts young units only at rates above 0.1. Their measured numbers are in README.md (learners table) and
 benchmarks/llm_rules.py.
 
 Storage: W (B, m, n, K), o (B, m, K), prototypes (B, K, n); a = normalised responsibilities. Units K are

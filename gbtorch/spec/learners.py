@@ -74,14 +74,16 @@ def _given(sec: dict, *keys) -> dict:
 
 
 class LLM:
-    """type = "llm" (the default): the locally linear map with prototype insertion (Sec. 6.2.3)."""
+    """type = "llm" (the default): the locally linear map with prototype insertion (Sec. 6.2.3). Run default
+    rule "blend" (issue 11; the constructor's default stays "local", so old checkpoints resume as they were)."""
 
     keys: ClassVar[dict] = {"type": str, "radius": (int, float, str), "capacity": int, "max_units": int, "rule": str}
+    DEFAULTS: ClassVar[dict] = {"rule": "blend"}
 
     def build(self, sec, task, dtype):
         from ..learners.llm import LocallyLinearMap
 
-        kw = _given(sec, "capacity", "max_units", "rule")
+        kw = {**self.DEFAULTS, **_given(sec, "capacity", "max_units", "rule")}
         if "radius" in sec:
             kw["radius"] = _radius(sec["radius"], task.reach)
         return LocallyLinearMap(task.trials, task.in_dim, task.out_dim, task.home, task.x_home, dtype=dtype, **kw)
