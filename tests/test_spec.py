@@ -159,3 +159,17 @@ def test_llm_run_default_rule_is_blend_and_a_preset_can_pin_another(preset):
     cfg["learner"]["rule"] = "gradient"
     assert build(cfg).model.rule == "gradient"
     assert LocallyLinearMap(1, 2, 2, [0.0, 0.0], [0.0, 0.0]).rule == "local"
+
+
+def test_mlp_run_default_minibatch_and_the_constructor_default():
+    """[learner] type = "mlp" gets the run default batch 1024 (issue 11), a preset's batch wins, and the MLP
+    constructor keeps 64 (what old checkpoints recorded)."""
+    from gbtorch.learners.mlp import MLP
+
+    cfg = C.load_preset(ROOT / "robots" / "planar5.toml")
+    cfg["run"]["trials"] = 1
+    cfg["learner"] = {"type": "mlp"}
+    assert build(cfg).model.config()["batch"] == 1024
+    cfg["learner"]["batch"] = 32
+    assert build(cfg).model.config()["batch"] == 32
+    assert MLP(1, 2, 2).config()["batch"] == 64

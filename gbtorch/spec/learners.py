@@ -109,14 +109,17 @@ ENSEMBLE_KEYS = {"seed": int, "input_scale": NUM, "adam_lr": NUM, "replay": int,
 
 
 class Mlp:
-    """type = "mlp": a batched MLP trained by Adam on a bounded replay."""
+    """type = "mlp": a batched MLP trained by Adam on a bounded replay. Run default minibatch 1024 (the
+    constructor's stays 64, so old checkpoints resume as they were); measured (benchmarks/learners.py, 20 trials
+    x 3000): S50 20 / 20 and D^X_3000 4.6 / 6.9 mm on planar 5 / 20 (batch 64: 45 / 35, 5.1 / 7.5 mm)."""
 
     keys: ClassVar[dict] = {"type": str, "hidden": list, "activation": str, **ENSEMBLE_KEYS}
+    DEFAULTS: ClassVar[dict] = {"batch": 1024}
 
     def build(self, sec, task, dtype):
         from ..learners.mlp import MLP
 
-        kw = _given(sec, "hidden", "activation", *ENSEMBLE_KEYS)
+        kw = {**self.DEFAULTS, **_given(sec, "hidden", "activation", *ENSEMBLE_KEYS)}
         if "hidden" in kw:
             kw["hidden"] = tuple(int(h) for h in kw["hidden"])
         return MLP(task.trials, task.in_dim, task.out_dim, home=task.home, x_home=task.x_home, dtype=dtype, **kw)
