@@ -268,7 +268,8 @@ class LocallyLinearMap(Learner):
     ANNEAL, FADE, FAST, LATE, DECAY = 50.0, 1000.0, 20.0, 0.1, 1000.0
     EXPERIENCED = ("annealed", "blend")         # the rules that keep c_k (`resp`)
 
-    def _update_annealed(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
+    def _experienced_error(self, x: torch.Tensor, q: torch.Tensor):
+        """The shared part of "annealed" and "blend": z slices, a, c_k and e_k = q - [(1 - beta_k) g_k + beta_k g]."""
         z, neg_sq = self._point_activations(x)                               # (B, 1, n, K), (B, 1, K)
         a = torch.softmax(neg_sq, dim=-1)                                    # (B, 1, K)
         _, Ws, o = self._derived()
@@ -277,20 +278,44 @@ class LocallyLinearMap(Learner):
         gk = self._point_outputs(zs, Ws, o)                                  # g_k(x), (B, m, K)
         g = self._blend(gk, a).unsqueeze(-1)                                 # g(x), (B, m, 1)
         beta = c / (c + self.ANNEAL)
-        e = q.unsqueeze(-1) - (gk + beta * (g - gk))
-        amax = a.amax(-1, keepdim=True)
-        eta = lr.reshape(-1, 1, 1) if torch.is_tensor(lr) else torch.tensor(float(lr), dtype=a.dtype)
-        s = c / (c + self.FADE)
-        if self.rule == "blend":
-            s = 1 - (1 - s) * torch.clamp(eta / self.LATE - 1, 0.0, 1.0)
-        r = a / (amax + (1 - amax) * s)
-        late = torch.clamp(self.LATE / eta, max=1.0) * torch.rsqrt(1.0 + c / self.DECAY)
-        rate = eta * torch.maximum(1.0 / (1.0 + c / self.FAST), late)
-        step = (2 * rate * w.reshape(-1, 1, 1) * r) * e                      # (B, m, K)
+        return zs, a, c, q.unsqueeze(-1) - (gk + beta * (g - gk)), Ws, o
+
+    def _apply_step(self, step: torch.Tensor, zs, a: torch.Tensor, Ws, o: torch.Tensor) -> None:
         o.add_(step)
         for Wi, zi in zip(Ws, zs):                                           # W_k += step_k z_k^T, by coordinate
             Wi.addcmul_(step, zi)
         self.resp.add_(a[:, 0])
+
+    def _update_annealed(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
+        if self.rule == "blend":
+            return self._update_blend(x, q, w, lr)
+        zs, a, c, e, Ws, o = self._experienced_error(x, q)
+        amax = a.amax(-1, keepdim=True)
+        r = a / (amax + (1 - amax) * (c / (c + self.FADE)))
+        eta = lr.reshape(-1, 1, 1) if torch.is_tensor(lr) else torch.tensor(float(lr), dtype=a.dtype)
+        late = torch.clamp(self.LATE / eta, max=1.0) * torch.rsqrt(1.0 + c / self.DECAY)
+        rate = eta * torch.maximum(1.0 / (1.0 + c / self.FAST), late)
+        self._apply_step((2 * rate * w.reshape(-1, 1, 1) * r) * e, zs, a, Ws, o)          # (B, m, K)
+
+    def _update_blend(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
+        """ "blend", written as r_k = a_k / (1 - (1 - a_max) young_k) with young_k = (1 - c_k / (c_k + FADE))
+        clamp(eta / LATE - 1, 0, 1), so that with a float eta <= LATE (every preset) r = a, and rate_k =
+        eta / sqrt(1 + c_k / DECAY) (the transient 1 / (1 + c_k / FAST) is below it for c_k >= 0): about half the
+        ops of the general form."""
+        zs, a, c, e, Ws, o = self._experienced_error(x, q)
+        if torch.is_tensor(lr):
+            eta = lr.reshape(-1, 1, 1)
+            boost, late = torch.clamp(eta / self.LATE - 1, 0.0, 1.0), torch.clamp(self.LATE / eta, max=1.0)
+        else:
+            eta = float(lr)
+            boost, late = min(1.0, max(0.0, eta / self.LATE - 1)), min(1.0, self.LATE / eta)
+        r = a
+        if torch.is_tensor(boost) or boost > 0:
+            r = a / (1 - (1 - a.amax(-1, keepdim=True)) * ((1 - c / (c + self.FADE)) * boost))
+        rate = torch.rsqrt(c / self.DECAY + 1.0)
+        if torch.is_tensor(late) or late < 1:
+            rate = torch.maximum(1.0 / (1.0 + c / self.FAST), late * rate)
+        self._apply_step(((2 * eta) * w.reshape(-1, 1, 1) * r * rate) * e, zs, a, Ws, o)
 
     # rule -> error e_k of the step o_k += 2 eta w a_k e_k, W_k += 2 eta w a_k e_k z_k^T; zs = z.unbind(2) and
     # a at x ((B, 1, K) each), W slices and o as _derived gives them. A new rule is one more entry.
