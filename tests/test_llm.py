@@ -130,3 +130,25 @@ def test_cached_views_follow_moves_copies_and_growth():
         fresh = copy.deepcopy(llm)
         fresh._cache = {}
         assert torch.equal(llm(x), fresh(x))
+
+
+@pytest.mark.parametrize("rule", ["annealed", "blend"])
+def test_experienced_rules_per_trial_rates_equal_the_float_rate_steps(rule):
+    """A per-trial rate tensor (sweeps) takes, for trial b, the step a float rate lr_b takes: blend's float path
+    (r = a, no transient for eta <= 0.1) and its general tensor form are the same formula."""
+    g = torch.Generator().manual_seed(1)
+    llm = LocallyLinearMap(3, 2, 4, home=torch.randn(4, dtype=D, generator=g), x_home=torch.zeros(2, dtype=D),
+                           radius=0.1, capacity=2, rule=rule, dtype=D)
+    for _ in range(40):                                   # units of mixed experience, some new
+        x = torch.randn(3, 2, dtype=D, generator=g) * 0.3
+        llm.learn(x, torch.randn(3, 4, dtype=D, generator=g), torch.rand(3, dtype=D, generator=g), 0.1)
+    x, q, w = torch.randn(3, 2, dtype=D, generator=g) * 0.3, torch.randn(3, 4, dtype=D, generator=g), torch.rand(3, dtype=D)
+    rates = [0.05, 0.15, 0.5]                             # no boost / partial boost and transient / full boost
+    batched = copy.deepcopy(llm)
+    batched.learn(x, q, w, torch.tensor(rates, dtype=D))
+    for b, lr in enumerate(rates):
+        one = copy.deepcopy(llm)
+        one.learn(x, q, w, lr)
+        for name in ("W", "o", "resp"):
+            torch.testing.assert_close(getattr(batched, name)[b], getattr(one, name)[b], rtol=1e-12, atol=1e-14)
+    assert not torch.allclose(batched.o[0] - llm.o[0], (batched.o[2] - llm.o[2]) * 0.1)   # the rates differ in effect
