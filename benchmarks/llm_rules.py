@@ -15,6 +15,10 @@ per-unit beta_k and rate_k it is that mixture's gradient with a per-unit (block-
 As every beta_k -> 1 it is SGD on E_G = E_w^Q with per-unit rates. All state is per trial ((B, K) buffers),
 all ops are elementwise or reductions over the innermost unit axis: trial b's bits do not depend on B.
 
+SHIPPED: LocallyLinearMap(rule="blend"), the run default since issue 11 closed, is the winner below without
+the a_k/a_max boost at eta <= 0.1 (--beta unit:50 --rate sched:0.1:20:1000 here): the boost cost the BHA preset
+0.44 -> 0.84 cm after 45000 samples; see README.md's rules table for blend's numbers.
+
 WINNER (`--rule annealed`; = --beta unit:50 --rate sched:0.1:20:1000 --amax amax:1000). With c_k the
 responsibility unit k has accumulated, c_k = sum_t a_k(x_t) (in samples; 0 for a new unit), a_max = max_j a_j(x):
 
