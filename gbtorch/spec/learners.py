@@ -111,7 +111,8 @@ ENSEMBLE_KEYS = {"seed": int, "input_scale": NUM, "adam_lr": NUM, "replay": int,
 class Mlp:
     """type = "mlp": a batched MLP trained by Adam on a bounded replay. Run default minibatch 1024 (the
     constructor's stays 64, so old checkpoints resume as they were); measured (benchmarks/learners.py, 20 trials
-    x 3000): S50 20 / 20 and D^X_3000 4.6 / 6.9 mm on planar 5 / 20 (batch 64: 45 / 35, 5.1 / 7.5 mm)."""
+    x 3000): S50 20 / 20 / 30 and D^X_3000 4.6 / 6.9 / 5.9 mm on planar 5 / 20 / UR5 (batch 64: 45 / 35 / 45,
+    5.1 / 7.5 / 4.7 mm)."""
 
     keys: ClassVar[dict] = {"type": str, "hidden": list, "activation": str, **ENSEMBLE_KEYS}
     DEFAULTS: ClassVar[dict] = {"batch": 1024}
