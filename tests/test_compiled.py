@@ -157,3 +157,27 @@ def test_train_compile_gives_the_eager_metrics_and_stops_at_movement_ends(tmp_pa
     stopped, _ = _train_rows(tmp_path, "stop", True, stop=lambda loop: loop.t >= 137)
     L = 25
     assert stopped["interrupted"] and stopped["samples"] == (137 // L + 1) * L
+
+
+def test_a_graph_dynamo_refuses_mid_run_leaves_the_loop_eager_with_the_same_numbers():
+    """Past dynamo's recompile limit (a new capacity after growth, in a process that compiled many loops) the loop
+    warns once and goes on eager, with the numbers of the eager loop; compile_loop raises the limit to RECOMPILES."""
+    from gbtorch.babbling import compiled
+
+    eager, comp = _loop(capacity=4), compile_loop(_loop(capacity=4))
+    assert torch._dynamo.config.recompile_limit >= compiled.RECOMPILES
+    eager.run_movements(1)
+    comp.run_movements(1)
+    limit = torch._dynamo.config.recompile_limit
+    torch._dynamo.config.recompile_limit = 1                 # every graph _samples already has counts
+    try:
+        for lp in (eager, comp):
+            lp.learner._grow_capacity(37)                    # a capacity no other test compiled: a new shape
+        with pytest.warns(UserWarning, match="goes on eager"):
+            for _ in range(6):
+                eager.run_movements(1)
+                comp.run_movements(1)
+    finally:
+        torch._dynamo.config.recompile_limit = limit
+    assert comp.compiled.eager and comp.learner.capacity == 37
+    _assert_close(comp, eager)

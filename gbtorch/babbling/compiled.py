@@ -31,6 +31,8 @@ from .weights import goal_babbling_weight
 
 BLOCK = 5            # samples per compiled call at most (compile time grows with it: ~1 min for 5 on a loaded core)
 OPTIONS = {"cpp_wrapper": True}      # inductor's C++ wrapper: measured 25-40% less fixed cost per call than Python's
+RECOMPILES = 64      # graphs per compiled function in one process: each (B, m, capacity, dtype, rule) is one, and
+                     # dynamo's default limit of 8 is reached by a process that runs several loops (tests, sweeps)
 
 
 def _command(x_start, x_end, q_start, home, frac, gd, ab, PT, W, o, d: float):
@@ -100,6 +102,7 @@ class CompiledSteps:
         if why:
             raise TypeError(f"{why}; run it eager")
         self.loop = loop
+        torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, RECOMPILES)
         kw = {"dynamic": False, "fullgraph": True, "options": {**OPTIONS, **(options or {})}}
         L, dt, dev = loop.params.L, loop.x_prev.dtype, loop.x_prev.device
         self.fused = traceable(loop.plant)
@@ -115,6 +118,7 @@ class CompiledSteps:
         self._diverged = torch.zeros(loop.trials, dtype=torch.bool, device=dev)
         self._pt = None
         self._count_bound = -1                                   # an upper bound of learner.count.max(); -1: unknown
+        self.eager = False                                       # True once a (re)compile failed: eager from then on
 
     def _PT(self) -> torch.Tensor:
         """The prototypes as (B, n, K), units innermost, kept by the graph; rebuilt when the learner's prototype
@@ -186,8 +190,14 @@ class CompiledSteps:
         try:
             with torch.no_grad():
                 while left > 0:
-                    if lp.t % self.block == 0 and left >= self.block:
-                        self._step()
+                    if not self.eager and lp.t % self.block == 0 and left >= self.block:
+                        try:
+                            self._step()
+                        except torch._dynamo.exc.FailOnRecompileLimitHit as e:     # raised before the graph ran
+                            warnings.warn(f"torch.compile cannot build another graph ({e}); the loop goes on eager",
+                                          stacklevel=2)
+                            self.eager = True
+                            continue
                         left -= self.block
                     else:                                         # a partial block: the eager step (same formulas)
                         OnlineGoalBabbling._sample(lp)
