@@ -177,9 +177,10 @@ def train(cfg: dict, out, quiet: bool = False, *, resume=None, checkpoint_every:
           plots: bool = True, stop=None, tensorboard=None, compile: bool = False) -> dict:
     """Build the run of `cfg` (or continue `resume`, a checkpoint dict or path; then cfg gives only the run
     settings, e.g. its checkpoint's config with more movements), babble, write the outputs; returns the
-    summary. `stop(loop) -> bool` is checked after every sample (tests, sweeps). `tensorboard`: a directory
-    that receives the learning curve as TensorBoard scalars (gbtorch.tblog). `compile`: run Algorithm 2 with
-    the LLM under torch.compile (`compile_run`; numbers agree with eager to float rounding, not bit for bit)."""
+    summary. `stop(loop) -> bool` is checked after every sample (tests, sweeps; after every movement with
+    `compile`). `tensorboard`: a directory that receives the learning curve as TensorBoard scalars
+    (gbtorch.tblog). `compile`: run Algorithm 2 with the LLM under torch.compile (`compile_run`; numbers agree
+    with eager to float rounding, not bit for bit)."""
     out = Path(out)
     if tensorboard is not None:
         from .tblog import CurveLogger

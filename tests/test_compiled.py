@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from test_online import FlakySensor  # NaN on every 7th call: a plant with Python-side state (stays eager)
 
 from gbtorch.babbling.compiled import compile_loop
 from gbtorch.babbling.goals import planar_grid_goals
@@ -70,19 +71,6 @@ def test_compiled_grows_capacity_outside_the_graph_and_mixes_with_eager_samples(
         comp.run_samples(n)
         _assert_close(comp, eager)
     assert comp.learner.capacity >= eager.learner.capacity > 4 and int(comp.learner.count.max()) > 4
-
-
-class FlakySensor(PlanarArm):
-    """NaN observations on every 7th call (a plant with Python-side state: it stays eager, between two graphs)."""
-
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        self.calls = 0
-
-    def step(self, q_cmd):
-        q, x = super().step(q_cmd)
-        self.calls += 1
-        return q, (torch.full_like(x, float("nan")) if self.calls % 7 == 0 else x)
 
 
 def test_compiled_with_an_eager_plant_skips_non_finite_samples_as_the_eager_loop():

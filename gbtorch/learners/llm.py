@@ -12,7 +12,7 @@ E = w sum_k a_k ||q - g_k(x)||^2, so o_k += 2 eta w a_k (q - g_k(x)) and W_k += 
 gradient of E_w^Q = w ||q - g(x)||^2 on the blended output, o_k += 2 eta w a_k (q - g(x)).
 "local" bootstraps fastest at high rates; its price is precision (each unit fits its own neighbourhood
 and the blend keeps a bias where neighbours disagree); "gradient" is precise but slow to bootstrap.
-"annealed" and "blend" (`_update_annealed`) move each unit from the local to the gradient error as it gains
+"annealed" and "blend" (`_update_annealed`, `_update_blend`) move each unit from the local to the gradient error as it gains
 experience, with a decaying per-unit rate; "blend" (the run default of every preset, gbtorch/spec/learners.py)
 boosts young units only at rates above 0.1. Their measured numbers are in README.md (learners table) and
 benchmarks/llm_rules.py.
@@ -229,8 +229,10 @@ class LocallyLinearMap(Learner):
         if torch.is_grad_enabled():
             with torch.no_grad():
                 return self.update(x, q, w, lr)
-        if self.rule in self.EXPERIENCED:
+        if self.rule == "annealed":
             return self._update_annealed(x, q, w, lr)
+        if self.rule == "blend":
+            return self._update_blend(x, q, w, lr)
         z, neg_sq = self._point_activations(x)                               # (B, 1, n, K), (B, 1, K)
         a = torch.softmax(neg_sq, dim=-1)
         _, Ws, o = self._derived()
@@ -287,8 +289,6 @@ class LocallyLinearMap(Learner):
         self.resp.add_(a[:, 0])
 
     def _update_annealed(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
-        if self.rule == "blend":
-            return self._update_blend(x, q, w, lr)
         zs, a, c, e, Ws, o = self._experienced_error(x, q)
         amax = a.amax(-1, keepdim=True)
         r = a / (amax + (1 - amax) * (c / (c + self.FADE)))
