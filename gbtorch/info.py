@@ -50,9 +50,10 @@ def shipped_lines() -> list[str]:
 
 
 def robot_lines(urdf: str, ee: str | None = None, home="auto", goals: dict | None = None,
-                coords: str = "xyz", joints=None) -> list[str]:
+                coords: str = "xyz", joints=None, sim: dict | None = None) -> list[str]:
     """The info screen for a URDF file or short name: links, joints, and with `ee` the plant's home,
-    f(q_home), reach and goals (the auto box unless `goals` gives others)."""
+    f(q_home), reach and goals (the auto box unless `goals` gives others); with `sim` (MuJoCo plant keys,
+    {} for the defaults) the static sag at home."""
     from .plants.robots import resolve_urdf
     from .plants.urdf import MOVING, _read_text, kinematic_urdf, load_robot
 
@@ -98,6 +99,8 @@ def robot_lines(urdf: str, ee: str | None = None, home="auto", goals: dict | Non
                  f"{AUTO_RADIUS} x reach = {AUTO_RADIUS * reach:.4g} m")
     for w in caught:
         lines.append(f"warning: {w.message}")
+    if sim is not None:
+        lines.append(sag_line({**pcfg, **sim, "type": "mujoco", "home": list(plant.joint_home)}))
     gcfg = goals or {"auto": True}
     try:
         g = build_goals(gcfg, plant.outcome_dim, coords, torch.float64, plant=plant)
@@ -114,21 +117,36 @@ def robot_lines(urdf: str, ee: str | None = None, home="auto", goals: dict | Non
     return lines
 
 
+def sag_line(sec: dict) -> str:
+    """Static sag at home of the MuJoCo plant of `sec` (gbtorch.plants.mujoco): rad per action joint, cm at the
+    effector, after HOME_SETTLE seconds at the home set-point under gravity."""
+    from .plants.mujoco import HOME_SETTLE
+
+    p = build_plant(sec, torch.float64, warn=False)
+    sag, m = p.static_sag()
+    return (f"static sag at home (MuJoCo, kp {_fmt(p.kp)}, kv {_fmt(p.kv)}, after {HOME_SETTLE:g} s): "
+            f"[{', '.join(f'{v:.4f}' for v in sag)}] rad; {100 * m:.3g} cm at the effector")
+
+
 def info(robot: str | None = None, ee: str | None = None, home="auto", goals: dict | None = None,
-         coords: str = "xyz", joints=None) -> str:
+         coords: str = "xyz", joints=None, sim: dict | None = None) -> str:
     """The whole info screen as text; a preset .toml is read for its plant and goals."""
     if robot is None:
         return "\n".join(shipped_lines())
     if str(robot).endswith(".toml"):
         cfg = C.load_preset(robot)
         pl = cfg.get("plant", {})
-        if pl.get("type", "urdf") != "urdf":
+        if pl.get("type") == "mujoco":        # a MuJoCo preset: its servo keys, and the sag at home
+            from .spec.plants import PLANTS
+
+            sim = {**{k: pl[k] for k in PLANTS["mujoco"].SIM if k in pl}, **(sim or {})}
+        elif pl.get("type", "urdf") != "urdf":
             raise C.ConfigError(f"{robot}: info describes URDF robots; this preset's plant is {pl.get('type')!r}")
         robot = pl.get("urdf", pl.get("robot"))
         ee, coords, joints = ee or pl.get("ee"), pl.get("coords", coords), joints or pl.get("joints")
         home = pl.get("home", home) if home == "auto" else home
         goals = goals or cfg.get("goals")
-    return "\n".join([*robot_lines(robot, ee, home, goals, coords, joints), *shipped_lines()])
+    return "\n".join([*robot_lines(robot, ee, home, goals, coords, joints, sim), *shipped_lines()])
 
 
 def command(argv, prog: str = "gbtorch info") -> int:
@@ -138,9 +156,11 @@ def command(argv, prog: str = "gbtorch info") -> int:
     ap.add_argument("--coords", default="xyz")
     ap.add_argument("--joints", help="comma-separated action joints")
     ap.add_argument("--home", default="auto", help="auto (default), mid, zero or comma-separated values")
+    ap.add_argument("--sim", action="store_true", help="also the static sag at home in MuJoCo (extra [sim]; "
+                    "default gains, or a MuJoCo preset's)")
     args = ap.parse_args(join_negative_values(argv, ("--home",)))
     print(info(args.robot, args.ee, home_value(args.home), None, args.coords,
-               args.joints.split(",") if args.joints else None))
+               args.joints.split(",") if args.joints else None, {} if args.sim else None))
     return 0
 
 

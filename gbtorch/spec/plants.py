@@ -84,7 +84,7 @@ class Urdf(PlantType):
     identity = ("coords", "sha256", "ee", "joints")
     chain = True
 
-    def build(self, sec, dtype):
+    def build(self, sec, dtype, cls=None, **extra):
         from ..plants.urdf import UrdfPlant
 
         if not {"urdf", "robot", "urdf_text"} & set(sec) or "ee" not in sec:
@@ -96,9 +96,10 @@ class Urdf(PlantType):
         if actions not in ("joint", "normalized"):
             raise ConfigError(f"plant.actions must be 'joint' (URDF units) or 'normalized' ([-1, 1] by the joint "
                               f"limits, thesis Sec. 5.4.3), got {actions!r}")
-        plant = UrdfPlant(sec.get("urdf_text") or sec.get("urdf") or sec["robot"], sec["ee"],
-                          coords=sec.get("coords", "xyz"), joints=sec.get("joints"), backend=sec.get("backend", "fused"),
-                          normalize=actions == "normalized", dtype=dtype, **_limits(sec))
+        plant = (cls or UrdfPlant)(sec.get("urdf_text") or sec.get("urdf") or sec["robot"], sec["ee"],
+                                   coords=sec.get("coords", "xyz"), joints=sec.get("joints"),
+                                   backend=sec.get("backend", "fused"), normalize=actions == "normalized", dtype=dtype,
+                                   **_limits(sec), **extra)
         if "urdf_text" in sec:
             plant.source = sec.get("urdf") or "<string>"
         elif sec.get("sha256", plant.text_hash) != plant.text_hash:
@@ -185,7 +186,29 @@ class Wrapped(PlantType):
         return f"{self.name} around {summary(sec['plant'])}"
 
 
-PLANTS = {"planar": Planar(), "urdf": Urdf(), "bha": Bha(), "linear": Linear(),
+class Mujoco(Urdf):
+    """type = "mujoco": the same URDF chain executed by MuJoCo physics (gbtorch.plants.mujoco, extra [sim]):
+    position servos (kp, kv, armature; one value or one per action joint), `settle` seconds per sample under
+    gravity, `action` = "setpoint" | "measured" is what the learner learns. The dynamics keys are identity too."""
+
+    name = described_as = "mujoco"
+    SIM: ClassVar[dict] = {"kp": (int, float, list), "kv": (int, float, list), "armature": (int, float, list),
+                           "settle": NUM, "gravity": bool, "action": str, "floor": bool, "collisions": bool,
+                           "timestep": NUM, "threads": int}
+    keys: ClassVar[dict] = {**Urdf.keys, **SIM}
+    identity = (*Urdf.identity, "kp", "kv", "armature", "settle", "gravity", "action", "floor", "collisions",
+                "timestep")
+
+    def build(self, sec, dtype):
+        from ..plants.mujoco import MujocoPlant
+
+        return super().build(sec, dtype, cls=MujocoPlant, **{k: sec[k] for k in self.SIM if k in sec})
+
+    def summary(self, sec):
+        return f"MuJoCo {super().summary(sec)} (action {sec.get('action', 'setpoint')})"
+
+
+PLANTS = {"planar": Planar(), "urdf": Urdf(), "bha": Bha(), "linear": Linear(), "mujoco": Mujoco(),
           **{c.__name__: Wrapped(c) for c in vars(wrappers).values()
              if isinstance(c, type) and issubclass(c, wrappers.PlantWrapper) and c is not wrappers.PlantWrapper}}
 
