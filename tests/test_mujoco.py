@@ -175,7 +175,8 @@ def test_bad_gains_and_settle_are_one_line(arm_file, kw, words):
     assert words in one_line(e.value)
 
 
-def test_a_blow_up_is_skipped_counted_and_that_trial_restarts_at_home(arm_file):
+def test_a_blow_up_is_skipped_counted_and_that_trial_restarts_at_home(arm_file, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)                                 # MuJoCo logs its warning to ./MUJOCO_LOG.TXT
     p, ref = plant(arm_file, kp=30.0, kv=2.0), plant(arm_file, kp=30.0, kv=2.0)
     lp, lr = small_loop(p, [0, 1, 2]), small_loop(ref, [0, 1, 2])
     lp.run_samples(10)
@@ -190,6 +191,7 @@ def test_a_blow_up_is_skipped_counted_and_that_trial_restarts_at_home(arm_file):
     lp.run_samples(5)                                           # the run goes on, all finite again
     assert lp.skipped == 1 and torch.isfinite(lp.x_prev).all()
     assert copy.deepcopy(p).get_extra_state()["blowups"] == 1
+    assert "unstable" in (tmp_path / "MUJOCO_LOG.TXT").read_text()          # it was MuJoCo's own blow-up check
 
 
 def test_info_sim_prints_the_static_sag(arm_file, capsys):
@@ -202,3 +204,22 @@ def test_info_sim_prints_the_static_sag(arm_file, capsys):
     assert sag[0] == pytest.approx(tau1 / 500, rel=0.03) and sag[1] == pytest.approx(G * M2 * L2 / 2 / 500, rel=0.05)
     cm = float(line.split("rad; ")[1].split(" cm")[0])
     assert cm == pytest.approx(100 * plant(arm_file, home=[0.0, 0.0]).static_sag()[1], rel=0.01)
+
+
+def test_floor_and_primitive_collisions_hold_the_arm_up(tmp_path):
+    """Base 0.5 m above the floor, commanded 1.2 rad down (the tip would be at z = -0.15 m): with floor and the
+    URDF's box collisions the arm rests on the floor; without (the default) it goes through; meshes stay unread."""
+    box = '<collision><origin xyz="{c} 0 0"/><geometry><box size="{s} 0.04 0.04"/></geometry></collision>'
+    text = (ARM.replace('<origin xyz="0 0 0"/><axis', '<origin xyz="0 0 0.5"/><axis')
+            .replace('</inertial><visual>', '</inertial>' + box.format(c=L1 / 2, s=L1) + '<visual>', 1))
+    text = text.replace(f'{link("l2", M2, L2)}', link("l2", M2, L2).replace('</inertial>', '</inertial>'
+                        + box.format(c=L2 / 2, s=L2)))
+    f = tmp_path / "arm_floor.urdf"
+    f.write_text(text)
+    cmd = torch.tensor([[1.2, 0.0]])
+    free = MujocoPlant(str(f), "tip", coords="xz", home=[0.0, 0.0], kp=200.0, kv=20.0, settle=2.0, gravity=False)
+    held = MujocoPlant(str(f), "tip", coords="xz", home=[0.0, 0.0], kp=200.0, kv=20.0, settle=2.0, gravity=False,
+                       floor=True, collisions=True)
+    z_free, z_held = float(free.step(cmd)[1][0, 1]), float(held.step(cmd)[1][0, 1])
+    assert z_free == pytest.approx(0.5 - (L1 + L2) * math.sin(1.2), abs=1e-3)
+    assert z_held > -0.005 and held.model.ngeom == 3 and free.model.ngeom == 0
