@@ -6,6 +6,7 @@ goals or on held-out ones.
     gbtorch eval runs/latest/checkpoint.pt --json              # the same as JSON
     gbtorch eval runs/latest/checkpoint.pt --feedback --plot figs/
     gbtorch eval runs/latest --feedback --noise drep:0.0047 --controller antiwindup   # BHA noise-floor protocol
+    gbtorch eval --model model.onnx                            # an exported trial (gbtorch export), run as the file
 
 Plant, goals and learner are rebuilt from the checkpoint (the URDF text is embedded in it). D^X statistics
 are over trials (each trial's D^X is its mean error over goals; train's dx_final_median is the median
@@ -69,15 +70,20 @@ def evaluate_checkpoint(ckpt, goals: str | torch.Tensor | None = None, device: s
     """Rebuild everything from `ckpt` (path or loaded dict) and measure it; a JSON-able dict.
     With feedback, errors are also reported after `steps` steps of the cartesian feedback controller."""
     r = restore(ckpt, device)
-    plant, learner = r.plant, r.learner
     g, source = _goals(goals, r)
+    head = {"checkpoint": r.checkpoint.get("path"), "name": r.config.get("name", ""),
+            "plant": r.config["plant"]["type"], "learner": type(r.learner).__name__,
+            "trials": r.learner.trials, "movements": int(r.loop.movements), "samples": int(r.loop.t),
+            "skipped_samples": int(r.loop.skipped)}
+    return _measured(head, r.plant, r.learner, g, source, feedback, alpha, steps, feedback_opts)
+
+
+def _measured(head: dict, plant, learner, g, source, feedback, alpha, steps, feedback_opts) -> dict:
+    """`head` and the measures of `learner` on goals g (what evaluate_checkpoint and evaluate_model return)."""
     m = measures(plant, learner, g)
     err, dx, home = m["errors"], m["dx"], m["home"]
     res = {
-        "checkpoint": r.checkpoint.get("path"), "name": r.config.get("name", ""),
-        "plant": r.config["plant"]["type"], "learner": type(learner).__name__,
-        "trials": learner.trials, "movements": int(r.loop.movements), "samples": int(r.loop.t),
-        "skipped_samples": int(r.loop.skipped),
+        **head,
         "goals": {"source": source, "count": int(g.shape[0]), "dim": int(g.shape[1])},
         "dx": {**_stats(dx), "per_trial": dx.tolist()},
         "errors": _stats(err),
@@ -91,6 +97,25 @@ def evaluate_checkpoint(ckpt, goals: str | torch.Tensor | None = None, device: s
         res["_feedback_errors"] = ef
     res["_tensors"] = (plant, learner, g, err)
     return res
+
+
+def evaluate_model(path, goals: str | torch.Tensor | None = None, feedback: bool = False, alpha: float = 0.02,
+                   steps: int = 75, feedback_opts: dict | None = None) -> dict:
+    """evaluate_checkpoint for an exported model (gbtorch export): the file itself runs (torch.jit or onnxruntime)
+    on the plant its metadata names, goals from the metadata (its training goals) or `goals`."""
+    from types import SimpleNamespace
+
+    from .export import ExportedLearner, plant_of, read_export
+
+    run, meta = read_export(path)
+    plant = plant_of(meta)
+    train_goals = torch.tensor(meta["goals"], dtype=plant.home.dtype)
+    g, source = _goals(goals, SimpleNamespace(plant=plant, goals=train_goals, config={"plant": meta["plant_section"]}))
+    head = {"checkpoint": f"{path} ({meta.get('file_format', '?')} export of trial {meta['trial']} of "
+                          f"{meta['checkpoint']})", "model": str(path), "name": meta.get("robot", ""),
+            "plant": meta["plant"], "learner": meta["learner"].rsplit(".", 1)[-1], "trials": 1,
+            "movements": meta["movements"], "samples": meta["samples"], "skipped_samples": 0}
+    return _measured(head, plant, ExportedLearner(run, meta, plant), g, source, feedback, alpha, steps, feedback_opts)
 
 
 def _mm(v: float) -> str:
@@ -133,7 +158,9 @@ def format_table(res: dict, max_goals: int = 25) -> str:
 
 def parse_args(argv=None, prog: str = "gbtorch-eval"):
     ap = argparse.ArgumentParser(prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("checkpoint", help="checkpoint.pt (or the run directory holding it)")
+    ap.add_argument("checkpoint", nargs="?", help="checkpoint.pt (or the run directory holding it)")
+    ap.add_argument("--model", metavar="FILE", help="evaluate an exported model (gbtorch export) instead, on the plant "
+                    "its metadata names")
     ap.add_argument("--goals", help="goals file, lo:hi:num per coordinate (negative values need no '='), or "
                     "auto[:SIZE] around the home effector (default: the training goals)")
     ap.add_argument("--feedback", action="store_true", help="also report errors with the feedback controller (Sec. 7.3.2)")
@@ -157,8 +184,13 @@ def command(argv=None, prog: str = "gbtorch-eval") -> int:
         device_of(args.device)
     if args.steps < 0 or not math.isfinite(args.alpha):
         raise ConfigError("--steps must be >= 0 and --alpha a finite number")
-    res = evaluate_checkpoint(args.checkpoint, args.goals, args.device, args.feedback, args.alpha, args.steps,
-                              F.feedback_options(args))
+    if (args.checkpoint is None) == (args.model is None):
+        raise ConfigError("give a checkpoint (or run directory) or --model FILE, not both or neither")
+    if args.model:
+        res = evaluate_model(args.model, args.goals, args.feedback, args.alpha, args.steps, F.feedback_options(args))
+    else:
+        res = evaluate_checkpoint(args.checkpoint, args.goals, args.device, args.feedback, args.alpha, args.steps,
+                                  F.feedback_options(args))
     if not 0 <= args.trial < res["trials"]:
         raise ConfigError(f"--trial {args.trial}: the checkpoint has trials 0..{res['trials'] - 1}")
     files = []
