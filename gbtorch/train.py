@@ -23,6 +23,7 @@ from .console import Progress, StopSignals
 from .errors import ConfigError
 from .evaluate import bootstrap_speed, measures, quantiles
 from .outputs import check_writable, write_plots
+from .plants.base import PlantStopped
 from .spec.build import build
 
 METRICS_HEADER = ["movement", "dx_mean", "dx_median", "dx_q10", "dx_q25", "dx_q75", "dx_q90", "home_median"]
@@ -111,6 +112,10 @@ class Training:
                         return signals.requested or "stop", False
             except KeyboardInterrupt:
                 return "SIGINT", True
+            except PlantStopped as e:              # a robot server lost or stopped: as SIGTERM, said why
+                self.progress.close()
+                print(f"stop: {e}", file=sys.stderr, flush=True)
+                return "plant stop", False
             except BaseException:
                 self.progress.close()             # the error line starts on a line of its own
                 raise

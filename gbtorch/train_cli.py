@@ -74,6 +74,8 @@ def parse_args(argv=None, prog: str | None = None):
     ap.add_argument("--compile", action="store_true", help="run Algorithm 2 with the llm learner under "
                     "torch.compile: faster per sample after a one-off compile of a minute or more (cached on disk); "
                     "numbers agree with eager to float rounding; stops fall on movement ends")
+    ap.add_argument("--address", metavar="ADDR", help="the robot server of a remote preset ([plant] type = "
+                    "\"remote\"), e.g. tcp://127.0.0.1:5556; also with --resume")
     ap.add_argument("--tensorboard", metavar="DIR", help="also log the learning curve to TensorBoard in DIR "
                     "(needs the tensorboard package)")
     return ap.parse_args(join_negative_values(sys.argv[1:] if argv is None else argv, ("--goals", "--home")))
@@ -99,6 +101,8 @@ def config_from_args(args) -> dict:
         plant["joints"] = args.joints.split(",")
     if args.home:
         plant["home"] = home_value(args.home)
+    if args.address:
+        cfg["plant"] = with_address(plant, args.address, str(robot))
     if args.goals:
         cfg["goals"] = goals_section(args.goals)
     if args.lr is not None:
@@ -135,6 +139,14 @@ def resume_config(ckpt: dict, args) -> dict:
     return C.validate(cfg, "configuration")
 
 
+def with_address(sec: dict, address: str, where: str) -> dict:
+    """--address ADDR: the [plant] section of a remote preset with its address replaced."""
+    if sec.get("type") != "remote":
+        raise ConfigError(f"--address applies to a remote plant ([plant] type = \"remote\"); {where} has a "
+                          f"{sec.get('type', 'urdf' if 'urdf' in sec or 'robot' in sec else 'planar')} plant")
+    return {**sec, "address": address}
+
+
 def _info(args) -> int:
     from .info import info
 
@@ -153,6 +165,10 @@ def command(argv=None, prog: str | None = None) -> int:
         return _info(args)
     if args.resume:
         ckpt = load_checkpoint(args.resume)
+        if args.address:                      # the server may be back elsewhere: the one setting a resume may move
+            for part in (ckpt.get("spec") or {}, ckpt.get("config") or {}):
+                if "plant" in part:
+                    part["plant"] = with_address(part["plant"], args.address, args.resume)
         cfg = resume_config(ckpt, args)
         out = Path(args.out) if args.out else Path(ckpt["path"]).parent
     else:

@@ -71,3 +71,9 @@ class Plant(nn.Module):
     def describe(self) -> dict:
         """A JSON-able description that rebuilds this plant (used by checkpoints)."""
         return {"type": type(self).__name__}
+
+
+class PlantStopped(Exception):
+    """The plant asks the run to stop (a robot server that stopped answering, or its own safety stop): raised
+    from step() before the sample changes any state, so training ends as on SIGTERM (checkpoint, exit 130)
+    and --resume repeats the sample."""

@@ -208,7 +208,29 @@ class Mujoco(Urdf):
         return f"MuJoCo {super().summary(sec)} (action {sec.get('action', 'setpoint')})"
 
 
-PLANTS = {"planar": Planar(), "urdf": Urdf(), "bha": Bha(), "linear": Linear(), "mujoco": Mujoco(),
+class Remote(PlantType):
+    """type = "remote": a robot in another process behind `gbtorch serve` or a driver (RemotePlant, extra [remote]);
+    forward() is the model the server's hello carries. home, joints, coords and model, where given, are checked
+    against the server's; timeout (s), retries and max_step (largest joint change per sample, URDF units) are
+    the client's."""
+
+    name, described_as = "remote", "RemotePlant"
+    keys: ClassVar[dict] = {"type": str, "address": str, "timeout": NUM, "retries": int, "max_step": NUM,
+                            "home": list, "joints": list, "coords": str, "model": dict}
+
+    def build(self, sec, dtype):
+        from ..plants.remote import connect
+
+        if isinstance(sec.get("model"), dict):          # a preset's model, resolved, so that misfit compares e.g. sha256
+            sec = {**sec, "model": portable(section_of(build_section(sec["model"], dtype)))}
+        return connect(sec, dtype, build_section, misfit)
+
+    def summary(self, sec):
+        served = f", serving {summary(sec['model'])}" if isinstance(sec.get("model"), dict) else ""
+        return f"remote plant at {sec.get('address')}{served}"
+
+
+PLANTS = {"planar": Planar(), "urdf": Urdf(), "bha": Bha(), "linear": Linear(), "mujoco": Mujoco(), "remote": Remote(),
           **{c.__name__: Wrapped(c) for c in vars(wrappers).values()
              if isinstance(c, type) and issubclass(c, wrappers.PlantWrapper) and c is not wrappers.PlantWrapper}}
 
