@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e ".[test,plots,robots,sweep,sim,export,remote]"
+	$(PY) -m pip install -q -e ".[test,plots,robots,sweep,sim,export,remote,fast]"
 	touch $(STAMP)
 
 install: $(STAMP)

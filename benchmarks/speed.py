@@ -1,12 +1,15 @@
 """Loop and plant speed against the NumPy reference (issue 13), as ratios measured in the same run.
 
     python benchmarks/speed.py [--dofs 5 20 50] [--batches 1 100 1000] [--seconds 2] [--no-presets] [--compile]
-    python benchmarks/speed.py --memory [--compile]    # peak RSS at B = 1000, m = 50 after 1000 movements
+    python benchmarks/speed.py --memory [--compile] [--kernel eager]   # peak RSS at B = 1000, m = 50, 1000 movements
 
 Table 1, the whole Algorithm 2 loop (LLM, one learning step per sample) on the closed-form planar arm and
-on the committed URDF through the fused FK, in trial-samples/s, next to the NumPy reference
+on the committed URDF through the fused FK, in trial-samples/s, with the LLM's fused kernel (llm_fused.py, the
+run default) and, column "eager", the URDF loop with the eager kernel; next to the NumPy reference
 (benchmarks/reference.py: one trial, float64, the same formulas) at the same m, and the ratio URDF / NumPy
-with the issue's target (B = 1, m = 20: >= 1; B = 100: >= 50; B = 1000: >= 150); with --compile also the URDF
+with the issue's target (issues 13, 28; B = 1, m = 20: >= 1; B = 100: >= 50; B = 1000: >= 150). Column "limit":
+the cache-resident limit, one read + write of every used parameter (W, o) of every trial per sample in numba
+and nothing else (`touch`), and "URDF/limit" how far the whole loop is from it. With --compile also the URDF
 loop under torch.compile (gbtorch.babbling.compiled, opt-in; compiling takes about a minute per row and is
 not timed) and its ratio. Rates are CPU time of this process (time.process_time), not wall time: the machines
 here are shared and a waiting process would count the others' work. The NumPy reference and the URDF loops
@@ -31,8 +34,35 @@ sys.path[:0] = [str(ROOT / "benchmarks"), str(ROOT)]          # this checkout's 
 import reference  # noqa: E402
 from common import URDF, planar_loop, planar_plant  # noqa: E402
 
+from gbtorch.learners.llm_fused import njit  # noqa: E402  (numba's, or a no-op without it)
+
 TARGET = {1: 1.0, 100: 50.0, 1000: 150.0}      # issue 13: URDF loop / NumPy reference (B = 1 at m = 20)
 PRESETS = ("panda", "iiwa")
+
+
+def touch_pass(learner):
+    """One read + write of every used W and o entry of every trial (copies), as a numba loop: the floor of a
+    fused step that touches each parameter once per sample. None without numba."""
+    from gbtorch.learners import llm_fused
+    if not llm_fused.AVAILABLE:
+        return None
+    W, o, count = learner.W.detach().numpy().copy(), learner.o.detach().numpy().copy(), learner.count.numpy().copy()
+    c = W.dtype.type(1e-30)
+    touch(W, o, count, c)
+    return lambda: touch(W, o, count, c)
+
+
+@njit(cache=True)
+def touch(W, o, count, c):
+    for b in range(W.shape[0]):
+        for j in range(W.shape[1]):
+            oj = o[b, j]
+            for k in range(count[b]):
+                oj[k] += c
+            for i in range(W.shape[2]):
+                Wji = W[b, j, i]
+                for k in range(count[b]):
+                    Wji[k] += c
 
 
 def rate(fn, seconds: float, warm: int = 20) -> float:
@@ -61,15 +91,19 @@ def loop_row(m: int, B: int, seconds: float, compiled: bool, rounds: int = 3, ru
     both sides. The compiled loop runs blocks of samples, so it is timed by movements."""
     from gbtorch.babbling.compiled import compile_loop
 
-    kinds = ("planar", "urdf", "compiled") if compiled else ("planar", "urdf")
+    kinds = ("planar", "urdf", "eager", "compiled") if compiled else ("planar", "urdf", "eager")
     loops = {}
     for kind in kinds:
-        loops[kind] = planar_loop(m, B, kind="planar" if kind == "planar" else "urdf", rule=rule)
+        loops[kind] = planar_loop(m, B, kind="planar" if kind == "planar" else "urdf", rule=rule,
+                                  kernel="eager" if kind == "eager" else "fused")
         if kind == "compiled":
             compile_loop(loops[kind])
         loops[kind].run_movements(100 if B <= 100 else 10)
     calls = {k: (lambda lp=lp: lp.run_movements(1)) if k == "compiled" else lp.sample for k, lp in loops.items()}
     per_call = {k: B * (loops[k].params.L if k == "compiled" else 1) for k in kinds}
+    limit = touch_pass(loops["urdf"].learner)                 # at the units the fused loop has after warm-up
+    if limit is not None:
+        kinds, calls["limit"], per_call["limit"] = (*kinds, "limit"), limit, B
     with torch.no_grad():
         rates = {"planar": [per_call["planar"] * rate(calls["planar"], seconds)]}
         for _ in range(rounds):
@@ -84,19 +118,21 @@ def loop_row(m: int, B: int, seconds: float, compiled: bool, rounds: int = 3, ru
 def loop_table(dofs, batches, seconds, compiled=False, rule="blend"):
     print("# whole loop (Alg. 2, LLM, one learning step per sample), trial-samples per CPU second; NumPy =")
     print("# benchmarks/reference.py (one trial at the same m), alternated with the URDF loops 3 times: medians,")
-    print("# ratios = median ratios; 'compiled' = the URDF loop under gbtorch.babbling.compiled (torch.compile)")
-    head = f"{'m':>3} {'B':>5} {'planar':>10} {'URDF':>10}" + (f" {'compiled':>10}" if compiled else "")
-    print(head + f" {'NumPy ref':>10} {'URDF/NumPy':>10}" + (f" {'comp/NumPy':>10}" if compiled else "") + "  target")
+    print("# ratios = median ratios; planar, URDF: the fused LLM kernel; 'eager' = the URDF loop with the eager kernel;")
+    print("# 'compiled' = the URDF loop under gbtorch.babbling.compiled (torch.compile); 'limit' = one read + write of")
+    print("# the parameters per sample (touch_pass); target on URDF/NumPy (the fused kernel, no --compile)")
+    cols = ["urdf", "eager", *(["compiled"] if compiled else []), "limit"]
+    names = {"urdf": "URDF", "eager": "eager", "compiled": "comp", "limit": "limit"}
+    print(f"{'m':>3} {'B':>5} {'planar':>10} " + " ".join(f"{names[k]:>10}" for k in cols) + f" {'NumPy ref':>10} "
+          + " ".join(f"{names[k] + '/NumPy':>11}" for k in cols) + f" {'URDF/limit':>10}  target")
     for m in dofs:
         for B in batches:
             med, ratios = loop_row(m, B, seconds, compiled, rule=rule)
             target = TARGET.get(B) if (B != 1 or m == 20) else None
-            best = max(ratios.values())
-            mark = "" if target is None else f">= {target:g} {'met' if best >= target else 'MISSED'}"
-            line = f"{m:>3} {B:>5} {med['planar']:10,.0f} {med['urdf']:10,.0f}"
-            line += f" {med['compiled']:10,.0f}" if compiled else ""
-            line += f" {med['numpy']:10,.0f} {ratios['urdf']:10.2f}"
-            line += f" {ratios['compiled']:10.2f}" if compiled else ""
+            mark = "" if target is None else f">= {target:g} {'met' if ratios['urdf'] >= target else 'MISSED'}"
+            line = f"{m:>3} {B:>5} {med['planar']:10,.0f} " + " ".join(f"{med.get(k, 0):10,.0f}" for k in cols)
+            line += f" {med['numpy']:10,.0f} " + " ".join(f"{ratios.get(k, 0):11.2f}" for k in cols)
+            line += f" {med['urdf'] / med['limit'] if 'limit' in med else 0:10.3f}"
             print(f"{line}  {mark}", flush=True)
 
 
@@ -136,11 +172,11 @@ def step_table(dofs, batches, seconds, presets):
 
 
 def memory(movements: int = 1000, B: int = 1000, m: int = 50, every: int = 25, compiled: bool = False,
-           rule: str = "blend") -> None:
+           rule: str = "blend", kernel: str = "fused") -> None:
     """Peak resident set size (getrusage) of a fresh process while B trials at m DOF (URDF) run `movements`
     movements; printed every `every` movements, so a run cut short still tells how far it got."""
     t0 = time.perf_counter()
-    loop = planar_loop(m, B, kind="urdf", rule=rule)
+    loop = planar_loop(m, B, kind="urdf", rule=rule, kernel=kernel)
     if compiled:
         from gbtorch.babbling.compiled import compile_loop
 
@@ -149,7 +185,7 @@ def memory(movements: int = 1000, B: int = 1000, m: int = 50, every: int = 25, c
         loop.run_movements(min(every, movements - loop.movements))
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024          # KiB on Linux
         units = loop.learner.count
-        print(f"# B = {B}, m = {m}, {loop.movements} movements: peak RSS {peak:,.0f} MiB, "
+        print(f"# B = {B}, m = {m}, kernel {kernel}, {loop.movements} movements: peak RSS {peak:,.0f} MiB, "
               f"{time.perf_counter() - t0:,.0f} s, units per trial {int(units.min())}-{int(units.max())} "
               f"(capacity {loop.learner.capacity})", flush=True)
 
@@ -164,10 +200,11 @@ def main(argv=None):
     ap.add_argument("--compile", action="store_true", help="also the URDF loop under torch.compile (compiled.py)")
     ap.add_argument("--rule", default="blend", help="the LLM rule of every loop and of the NumPy reference (default: "
                     "the run default, blend)")
+    ap.add_argument("--kernel", default="fused", help="the LLM kernel of the --memory run (default: the run default)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     if args.memory:
-        return memory(compiled=args.compile, rule=args.rule)
+        return memory(compiled=args.compile, rule=args.rule, kernel=args.kernel)
     loop_table(args.dofs, args.batches, args.seconds, args.compile, args.rule)
     print()
     step_table(args.dofs, args.batches, args.seconds, not args.no_presets)

@@ -2,7 +2,8 @@
 
 Both sides get the same random draws (trial b's counter-based streams) and the same world; after every
 sample the commanded and executed q, the observation, the weight, the perturbation [A | b] and every LLM
-unit (prototype, W, o) must agree to float64 rounding (1e-7 relative), for B = 1 and B = 3, for both LLM rules, over runs
+unit (prototype, W, o) must agree to float64 rounding (1e-7 relative), for B = 1 and B = 3, for every LLM rule and
+both kernels (eager, and llm_fused.py's numba kernel where numba is installed), over runs
 that contain homeward movements, path restarts and unit insertions (asserted, so a run cannot pass
 vacuously). Algorithm 1 is checked epoch by epoch on the ch. 5 tasks.
 """
@@ -20,6 +21,7 @@ from gbtorch.babbling.epochs import epoch_goal_babbling, height_task, make_polyn
 from gbtorch.babbling.goals import bha_goal_grid, planar_grid_goals  # noqa: E402
 from gbtorch.babbling.online import ModifiedParams, OnlineGoalBabbling, OnlineParams, make_loop  # noqa: E402
 from gbtorch.babbling.perturbation import planar_sigma  # noqa: E402
+from gbtorch.learners import llm_fused  # noqa: E402
 from gbtorch.learners.internal import InternalCoordinates, psi  # noqa: E402
 from gbtorch.learners.llm import LocallyLinearMap  # noqa: E402
 from gbtorch.plants import PlanarArm  # noqa: E402
@@ -28,6 +30,7 @@ from gbtorch.rng import TrialRNG  # noqa: E402
 
 D64 = torch.float64
 RTOL, ATOL = 1e-7, 1e-10  # w divides by small action steps: the two sides' rounding reaches ~3e-9 there
+KERNELS = ["eager", pytest.param("fused", marks=pytest.mark.skipif(not llm_fused.AVAILABLE, reason="needs numba"))]
 
 
 class TrialDraws:
@@ -61,18 +64,18 @@ def numpy_step(plant):
 def trace_gbtorch(loop, learner, samples):
     """Run the batched loop; per sample: q_cmd, q, x (plant side), the learner's input, w, [A | b], LLM units."""
     out, cur = [], {}
-    plant_step, update = loop.plant.step, learner.update
+    plant_step, learn = loop.plant.step, learner.learn
 
     def step(q_cmd):
         q, x = plant_step(q_cmd)
         cur.update(q_cmd=q_cmd.clone(), q=q.clone(), x=x.clone())
         return q, x
 
-    def recording_update(x, q, w, lr):
+    def recording_learn(x, q, w, lr):
         cur.update(x_learn=x.clone(), w=w.clone())
-        update(x, q, w, lr)
+        learn(x, q, w, lr)
 
-    loop.plant.step, learner.update = step, recording_update
+    loop.plant.step, learner.learn = step, recording_learn
     for _ in range(samples):
         loop.sample()
         ab = loop.perturbation.ab
@@ -123,13 +126,14 @@ def coverage(rf):
 ALG2_SAMPLES = 600
 
 
-def alg2_case(trials, rule, sigma_b, lr=0.1):
+def alg2_case(trials, rule, sigma_b, lr=0.1, kernel="eager"):
     plant = PlanarArm(5, dtype=D64)
     s = planar_sigma(5)
     params = OnlineParams(sigma=s, sigma_delta=0.1 * s, sigma_b=sigma_b, sigma_delta_b=None if sigma_b is None else
                           0.1 * sigma_b, p_home=0.3, lr=lr)
     goals = planar_grid_goals(D64)
-    llm = LocallyLinearMap(len(trials), 2, 5, plant.home, plant.home_outcome(), radius=0.1, rule=rule, dtype=D64)
+    llm = LocallyLinearMap(len(trials), 2, 5, plant.home, plant.home_outcome(), radius=0.1, capacity=4, rule=rule,
+                           kernel=kernel, dtype=D64)                  # capacity 4: the runs grow it
     loop = OnlineGoalBabbling(plant, llm, goals, params, seed=4, trials=trials)
     return plant, params, goals, loop, llm
 
@@ -138,8 +142,9 @@ def alg2_case(trials, rule, sigma_b, lr=0.1):
                                       ("blend", 0.15), ("blend", 0.3)])    # blend: no, half and full boost
 @pytest.mark.parametrize("trials", [[2], [0, 1, 2]])
 @pytest.mark.parametrize("sigma_b", [None, 0.09])
-def test_algorithm2_matches_reference_sample_by_sample(trials, rule, lr, sigma_b):
-    plant, p, goals, loop, llm = alg2_case(trials, rule, sigma_b, lr)
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_algorithm2_matches_reference_sample_by_sample(trials, rule, lr, sigma_b, kernel):
+    plant, p, goals, loop, llm = alg2_case(trials, rule, sigma_b, lr, kernel)
     gb = trace_gbtorch(loop, llm, ALG2_SAMPLES)
     q_home, x_home = plant.home.numpy(), plant.home_outcome().numpy()
     for b, tid in enumerate(trials):
@@ -152,30 +157,32 @@ def test_algorithm2_matches_reference_sample_by_sample(trials, rule, lr, sigma_b
         home, restarts, units = coverage(rf)
         assert home >= 25 and restarts >= 1 and units >= 5, f"trial {tid}: run does not cover the loop's branches"
         assert_same(gb, rf, b, "x")
+    assert llm.capacity > 4, "the run never grew the LLM's capacity"
 
 
 # -- Algorithm 3 -----------------------------------------------------------------------------------------
 ALG3_SAMPLES = 500
 
 
-def bha_case(trials, rule):
+def bha_case(trials, rule, kernel="eager"):
     """The BHA in psi coordinates with Table 7.2's parameters (p_home raised so homeward movements occur)."""
     plant = BionicHandlingAssistant(dtype=D64)
     params = OnlineParams.bha(p_home=0.5)
     goals = bha_goal_grid(dtype=D64)
     inner = LocallyLinearMap(len(trials), 3, 9, plant.home, psi(plant.home_outcome()), radius=0.1, rule=rule,
-                             dtype=D64)
+                             kernel=kernel, dtype=D64)
     loop = make_loop(plant, InternalCoordinates(inner), goals, params, seed=3, trials=trials)
     return plant, params, goals, loop, inner, ref.psi
 
 
-def planar_alg3_case(trials, rule):
+def planar_alg3_case(trials, rule, kernel="eager"):
     """Alg. 3 on a planar arm with joint limits, cartesian coordinates: commanded and executed q differ."""
     plant = PlanarArm(3, dtype=D64, home=[0.3, 0.3, 0.3], lower=[-0.6] * 3, upper=[0.6] * 3)
     params = ModifiedParams(delta_psi=0.02, delta_q=0.03, p_home=0.5, sigma=0.05, sigma_delta=0.005, sigma_b=0.02,
                           sigma_delta_b=0.002, lr=0.1)
     goals = torch.tensor([[0.6, 0.2], [0.3, 0.5], [0.7, -0.1], [0.5, 0.0]], dtype=D64)
-    llm = LocallyLinearMap(len(trials), 2, 3, plant.home, plant.home_outcome(), radius=0.1, rule=rule, dtype=D64)
+    llm = LocallyLinearMap(len(trials), 2, 3, plant.home, plant.home_outcome(), radius=0.1, rule=rule, kernel=kernel,
+                           dtype=D64)
     loop = make_loop(plant, llm, goals, params, seed=5, trials=trials)
     return plant, params, goals, loop, llm, lambda x: x
 
@@ -183,8 +190,9 @@ def planar_alg3_case(trials, rule):
 @pytest.mark.parametrize("rule", ["local", "gradient", "annealed", "blend"])
 @pytest.mark.parametrize("trials", [[1], [0, 1, 2]])
 @pytest.mark.parametrize("case", [bha_case, planar_alg3_case], ids=["bha-psi", "planar-limits"])
-def test_algorithm3_matches_reference_sample_by_sample(case, trials, rule):
-    plant, p, goals, loop, learner, to_psi = case(trials, rule)
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_algorithm3_matches_reference_sample_by_sample(case, trials, rule, kernel):
+    plant, p, goals, loop, learner, to_psi = case(trials, rule, kernel)
     gb = trace_gbtorch(loop, learner, ALG3_SAMPLES)
     q_home, x_home = plant.home.numpy(), plant.home_outcome().numpy()
     for b, tid in enumerate(trials):

@@ -12,7 +12,7 @@ E = w sum_k a_k ||q - g_k(x)||^2, so o_k += 2 eta w a_k (q - g_k(x)) and W_k += 
 gradient of E_w^Q = w ||q - g(x)||^2 on the blended output, o_k += 2 eta w a_k (q - g(x)).
 "local" bootstraps fastest at high rates; its price is precision (each unit fits its own neighbourhood
 and the blend keeps a bias where neighbours disagree); "gradient" is precise but slow to bootstrap.
-"annealed" and "blend" (`_update_annealed`, `_update_blend`) move each unit from the local to the gradient error as it gains
+"annealed" and "blend" (llm_experienced.py) move each unit from the local to the gradient error as it gains
 experience, with a decaying per-unit rate; "blend" (the run default of every preset, gbtorch/spec/learners.py)
 boosts young units only at rates above 0.1. Their measured numbers are in README.md (learners table) and
 benchmarks/llm_rules.py.
@@ -26,13 +26,20 @@ depend on B (batched matmuls pick B-dependent kernels). Capacity K doubles when 
 
 Speed (issue 13): the one-point path (`forward` on (B, n), `grow`, `update`) uses cached derived tensors and a
 reused scratch tensor; every unit is updated on every sample (top-k would change the reference-held numbers).
+`kernel="fused"` (issue 28; `[learner] kernel = "fused"`; the default "eager" keeps old checkpoints and
+configs as they were) runs `learn` and no-grad CPU `forward` through the numba kernels of llm_fused.py: the
+same formulas in one pass over each trial's parameters per sample.
 """
 from __future__ import annotations
+
+import warnings
 
 import torch
 from torch import nn
 
+from . import llm_fused
 from .base import Learner
+from .llm_experienced import EXPERIENCED, update_annealed, update_blend
 
 FAR = 1e8  # position of unused prototype slots: exp(-(FAR/d)^2) == 0, and 0 * W = 0 exactly
 
@@ -40,11 +47,20 @@ FAR = 1e8  # position of unused prototype slots: exp(-(FAR/d)^2) == 0, and 0 * W
 class LocallyLinearMap(Learner):
     """LLM inverse model: goals (B, ..., n) -> actions (B, ..., m)."""
 
+    CHUNK = 1 << 13     # eager forward at N points: at most CHUNK m K-values per trial at once (32 KiB in float32)
+
     def __init__(self, trials: int, in_dim: int, out_dim: int, home, x_home, radius: float = 0.1,
-                 capacity: int = 64, max_units: int = 100_000, rule: str = "local", dtype=torch.float32):
+                 capacity: int = 64, max_units: int = 100_000, rule: str = "local", kernel: str = "eager",
+                 dtype=torch.float32):
         super().__init__(trials, in_dim, out_dim)
-        if rule not in (*self._ERRORS, *self.EXPERIENCED):
+        if rule not in (*self._ERRORS, *EXPERIENCED):
             raise ValueError(f"LLM rule must be 'local', 'gradient', 'annealed' or 'blend', got {rule!r}")
+        if kernel not in ("eager", "fused"):
+            raise ValueError(f"LLM kernel must be 'eager' or 'fused', got {kernel!r}")
+        if kernel == "fused" and not llm_fused.AVAILABLE:
+            warnings.warn("LLM kernel 'fused' needs numba (pip install 'gbtorch[fast]'); running the eager kernel",
+                          stacklevel=3)
+        self.kernel = kernel
         if radius <= 0:
             raise ValueError(f"LLM radius must be > 0, got {radius}")
         self.rule = rule
@@ -63,7 +79,7 @@ class LocallyLinearMap(Learner):
         self.register_buffer("prototypes", torch.full((B, K, in_dim), FAR, dtype=dtype))
         self.W = nn.Parameter(torch.zeros(B, out_dim, in_dim, K, dtype=dtype))
         self.o = nn.Parameter(torch.zeros(B, out_dim, K, dtype=dtype))
-        if rule in self.EXPERIENCED:  # c_k: each unit's accumulated responsibility (its experience, in samples)
+        if rule in EXPERIENCED:  # c_k: each unit's accumulated responsibility (its experience, in samples)
             self.register_buffer("resp", torch.zeros(B, K, dtype=dtype))
         with torch.no_grad():
             self.prototypes[:, 0] = x_home
@@ -136,6 +152,8 @@ class LocallyLinearMap(Learner):
         return z.transpose(2, 3), torch.softmax(neg_sq, dim=-1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.kernel == "fused" and llm_fused.usable(self, x):
+            return llm_fused.forward_points(self, x)
         P, Ws, o = self._derived()
         if x.dim() == 2:                                                    # one point per trial
             z, neg_sq = self._offsets(x.unsqueeze(1), P)
@@ -144,10 +162,11 @@ class LocallyLinearMap(Learner):
             if out is None:
                 return self._blend(self._point_outputs(z.unbind(2), Ws, o), a)
             return self._point_outputs(z.unbind(2), Ws, o, out).mul_(a).sum(-1)     # _blend in place
-        shape = x.shape
-        z, neg_sq = self._offsets(x.reshape(shape[0], -1, shape[-1]), P)
-        g = self._blend(self._outputs(z, Ws, o), torch.softmax(neg_sq, dim=-1).unsqueeze(2))
-        return g.reshape(*shape[:-1], self.out_dim)
+        shape, gs = x.shape, []
+        for xc in x.reshape(shape[0], -1, shape[-1]).split(max(1, self.CHUNK // (self.out_dim * self.capacity)), 1):
+            z, neg_sq = self._offsets(xc, P)                                # (B, N, m, K) a chunk of points at a time
+            gs.append(self._blend(self._outputs(z, Ws, o), torch.softmax(neg_sq, dim=-1).unsqueeze(2)))
+        return torch.cat(gs, 1).reshape(*shape[:-1], self.out_dim)
 
     def jacobian(self, x: torch.Tensor, rows=None) -> torch.Tensor:
         """dg/dx at x (B, n) as (B, m, n), analytically (only for trials `rows` if given, x then (len(rows), n)):
@@ -180,7 +199,7 @@ class LocallyLinearMap(Learner):
             self.prototypes = torch.cat((self.prototypes, self.prototypes.new_full((B, pad, n), FAR)), 1)
             self.W = nn.Parameter(torch.cat((self.W, self.W.new_zeros(B, m, n, pad)), 3))
             self.o = nn.Parameter(torch.cat((self.o, self.o.new_zeros(B, m, pad)), 2))
-            if self.rule in self.EXPERIENCED:
+            if self.rule in EXPERIENCED:
                 self.resp = torch.cat((self.resp, self.resp.new_zeros(B, pad)), 1)
 
     def needs_unit(self, x: torch.Tensor) -> torch.Tensor:
@@ -229,10 +248,8 @@ class LocallyLinearMap(Learner):
         if torch.is_grad_enabled():
             with torch.no_grad():
                 return self.update(x, q, w, lr)
-        if self.rule == "annealed":
-            return self._update_annealed(x, q, w, lr)
-        if self.rule == "blend":
-            return self._update_blend(x, q, w, lr)
+        if self.rule in EXPERIENCED:
+            return (update_annealed if self.rule == "annealed" else update_blend)(self, x, q, w, lr)
         z, neg_sq = self._point_activations(x)                               # (B, 1, n, K), (B, 1, K)
         a = torch.softmax(neg_sq, dim=-1)
         _, Ws, o = self._derived()
@@ -256,73 +273,14 @@ class LocallyLinearMap(Learner):
         h = self._point_outputs(zs, Ws, o, out)
         return (q - (self._blend(h, a) if out is None else h.mul_(a).sum(-1))).unsqueeze(-1)
 
-    # "annealed" and "blend" (benchmarks/llm_rules.py, issue 11): with c_k the unit's accumulated responsibility,
-    # beta_k = c_k / (c_k + ANNEAL) moves its error from the local to the blended one, the step uses
-    # r_k = a_k / (a_max + (1 - a_max) s_k) (a young unit learns as if it were the nearest while s_k < 1), and
-    # rate_k = eta max(1 / (1 + c_k / FAST), min(1, LATE / eta) / sqrt(1 + c_k / DECAY)):
-    #   e_k = q - [(1 - beta_k) g_k(x) + beta_k g(x)],  o_k += 2 rate_k w r_k e_k,  W_k += 2 rate_k w r_k e_k z_k^T.
-    # Per unit that is (r_k / a_k) rate_k times the gradient of (1 - beta_k) E_local + beta_k E_w^Q; an
-    # experienced unit takes plain SGD steps on E_w^Q (6.2.3) with a rate falling as 1/sqrt(c_k).
-    # "annealed": s_k = c_k / (c_k + FADE), the young-unit boost at every rate. "blend": the boost only belongs
-    # to the fast transient of high rates, s_k = 1 - (1 - c_k / (c_k + FADE)) clamp(eta / LATE - 1, 0, 1): none
-    # for eta <= LATE (on the BHA at eta = 0.05 the boost cost 0.44 -> 0.84 cm after 45000 samples), annealed's
-    # for eta >= 2 LATE.
-    ANNEAL, FADE, FAST, LATE, DECAY = 50.0, 1000.0, 20.0, 0.1, 1000.0
-    EXPERIENCED = ("annealed", "blend")         # the rules that keep c_k (`resp`)
-
-    def _experienced_error(self, x: torch.Tensor, q: torch.Tensor):
-        """The shared part of "annealed" and "blend": z slices, a, c_k and e_k = q - [(1 - beta_k) g_k + beta_k g]."""
-        z, neg_sq = self._point_activations(x)                               # (B, 1, n, K), (B, 1, K)
-        a = torch.softmax(neg_sq, dim=-1)                                    # (B, 1, K)
-        _, Ws, o = self._derived()
-        zs = z.unbind(2)
-        c = self.resp.unsqueeze(1)                                           # (B, 1, K)
-        gk = self._point_outputs(zs, Ws, o)                                  # g_k(x), (B, m, K)
-        g = self._blend(gk, a).unsqueeze(-1)                                 # g(x), (B, m, 1)
-        beta = c / (c + self.ANNEAL)
-        return zs, a, c, q.unsqueeze(-1) - (gk + beta * (g - gk)), Ws, o
-
-    def _apply_step(self, step: torch.Tensor, zs, a: torch.Tensor, Ws, o: torch.Tensor) -> None:
-        o.add_(step)
-        for Wi, zi in zip(Ws, zs):                                           # W_k += step_k z_k^T, by coordinate
-            Wi.addcmul_(step, zi)
-        self.resp.add_(a[:, 0])
-
-    def _update_annealed(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
-        zs, a, c, e, Ws, o = self._experienced_error(x, q)
-        amax = a.amax(-1, keepdim=True)
-        r = a / (amax + (1 - amax) * (c / (c + self.FADE)))
-        eta = lr.reshape(-1, 1, 1) if torch.is_tensor(lr) else torch.tensor(float(lr), dtype=a.dtype)
-        late = torch.clamp(self.LATE / eta, max=1.0) * torch.rsqrt(1.0 + c / self.DECAY)
-        rate = eta * torch.maximum(1.0 / (1.0 + c / self.FAST), late)
-        self._apply_step((2 * rate * w.reshape(-1, 1, 1) * r) * e, zs, a, Ws, o)          # (B, m, K)
-
-    def _update_blend(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
-        """ "blend", written as r_k = a_k / (1 - (1 - a_max) young_k) with young_k = (1 - c_k / (c_k + FADE))
-        clamp(eta / LATE - 1, 0, 1), so that with a float eta <= LATE (every preset) r = a, and rate_k =
-        eta / sqrt(1 + c_k / DECAY) (the transient 1 / (1 + c_k / FAST) is below it for c_k >= 0): about half the
-        ops of the general form."""
-        zs, a, c, e, Ws, o = self._experienced_error(x, q)
-        if torch.is_tensor(lr):
-            eta = lr.reshape(-1, 1, 1)
-            boost, late = torch.clamp(eta / self.LATE - 1, 0.0, 1.0), torch.clamp(self.LATE / eta, max=1.0)
-        else:
-            eta = float(lr)
-            boost, late = min(1.0, max(0.0, eta / self.LATE - 1)), min(1.0, self.LATE / eta)
-        r = a
-        if torch.is_tensor(boost) or boost > 0:
-            r = a / (1 - (1 - a.amax(-1, keepdim=True)) * ((1 - c / (c + self.FADE)) * boost))
-        rate = torch.rsqrt(c / self.DECAY + 1.0)
-        if torch.is_tensor(late) or late < 1:
-            rate = torch.maximum(1.0 / (1.0 + c / self.FAST), late * rate)
-        self._apply_step(((2 * eta) * w.reshape(-1, 1, 1) * r * rate) * e, zs, a, Ws, o)
-
     # rule -> error e_k of the step o_k += 2 eta w a_k e_k, W_k += 2 eta w a_k e_k z_k^T; zs = z.unbind(2) and
     # a at x ((B, 1, K) each), W slices and o as _derived gives them. A new rule is one more entry.
     _ERRORS = {"local": _error_local, "gradient": _error_gradient}
 
     def learn(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
         """The online step (Learner contract): insert a unit where x is new, then the rule's update."""
+        if self.kernel == "fused" and llm_fused.usable(self, x):
+            return llm_fused.learn_step(self, x, q, w, lr)
         self.grow(x)
         self.update(x, q, w, lr)
 
