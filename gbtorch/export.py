@@ -74,6 +74,7 @@ def _op_of(e: BaseException) -> str:
 
 
 def _untraceable(model, fmt: str, why: str) -> ConfigError:
+    fmt = {"torchscript": "TorchScript", "onnx": "ONNX"}.get(fmt, fmt)
     return ConfigError(f"the {_what(model)} learner cannot be exported to {fmt}: {why}; its forward must be plain "
                        "tensor ops (no Python values taken from tensors, no ops without a translation)")
 

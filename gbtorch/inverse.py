@@ -168,8 +168,8 @@ class InverseModel(nn.Module):
         self.register_buffer("upper", torch.as_tensor(upper).clone())
         self.scaled = centre is not None
         if self.scaled:
-            self.register_buffer("centre", torch.as_tensor(centre).clone())
-            self.register_buffer("half", torch.as_tensor(half).clone())
+            self.register_buffer("joint_centre", torch.as_tensor(centre).clone())
+            self.register_buffer("joint_half", torch.as_tensor(half).clone())
         self.metadata = dict(metadata or {})
 
     def forward(self, goals: torch.Tensor) -> torch.Tensor:
@@ -177,7 +177,7 @@ class InverseModel(nn.Module):
         if self.clamp:
             q = torch.minimum(torch.maximum(q, self.lower), self.upper)
         if self.scaled:
-            q = self.centre + self.half * q
+            q = self.joint_centre + self.joint_half * q
         return q
 
 

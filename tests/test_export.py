@@ -7,6 +7,8 @@ own learner (restore(...).learner, B trials at once), which is independent of th
 for llm, poly, mlp, the README's mynet (Ensemble), a user Learner subclass and the BHA preset (Algorithm 3, psi).
 Relative error is max |a - b| / max |b| over all goals and actions."""
 import json
+import re
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -283,6 +285,28 @@ def test_clamp_keeps_actions_within_the_limits(work):
     assert torch.equal(qc, torch.maximum(torch.minimum(q, hi), lo))
 
 
+def test_normalized_actions_come_out_in_joint_units(tmp_path):
+    """A run that learned actions normalised by the joint limits (Sec. 5.4.3): the model gives joint values, and
+    eval --model converts them back, so the D^X is the checkpoint's."""
+    from gbtorch.eval import evaluate_model
+
+    cfg = _preset({"type": "poly", "degree": 2})
+    cfg["plant"] = {**cfg["plant"], "actions": "normalized", "lower": [-3.0] * 5, "upper": [2.5] * 5}
+    run = build(cfg)
+    run.loop.run_movements(3)
+    ckpt = save_checkpoint(tmp_path / "n.pt", run.loop, cfg)
+    model = gbtorch.inverse_model(ckpt, 1, verbose=False)
+    r = restore(ckpt, "cpu")
+    g = _goals(r, 50)
+    with torch.no_grad():
+        a = r.learner(g.expand(3, -1, -1))[1]
+        assert torch.allclose(model(g), -0.25 + 2.75 * a, rtol=1e-6, atol=1e-6)    # centre + half * a
+    assert model.metadata["actions"] == "normalized" and model.metadata["lower"] == [-3.0] * 5
+    E.export(model, "torchscript", tmp_path / "n.ts")
+    dx = float(measures(r.plant, r.learner, r.goals)["dx"][1])
+    assert evaluate_model(tmp_path / "n.ts")["dx"]["per_trial"][0] == pytest.approx(dx, rel=1e-5)
+
+
 def test_inverse_model_prints_the_choice(work, capsys):
     _, ckpts = work
     model = gbtorch.inverse_model(ckpts["poly"], "median")
@@ -303,6 +327,29 @@ def test_export_and_eval_from_the_front_door(work, tmp_path, capsys):
     row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("D^X over trials"))
     assert float(row.split()[3]) == pytest.approx(1000 * dx, abs=0.006)                       # the table's mean, mm
     assert gbtorch_main(["--help"]) == 0 and "  export " in capsys.readouterr().out
+
+
+def test_readme_using_examples_run(work, exported, tmp_path, monkeypatch, capsys):
+    """README "Using the learned model": its two ```py blocks (test_readme runs the ```python ones in one namespace,
+    these need a run and a file) run as written: the Python one in-process, the onnxruntime one without torch."""
+    _, ckpts = work
+    _, ex = exported
+    text = (ROOT / "README.md").read_text()
+    blocks = {m.group(1): c for c in re.findall(r"```py\n(.*?)```", text, re.S) if (m := re.match(r"# using: (\w+)", c))}
+    assert list(blocks) == ["Python", "onnxruntime"]
+    (tmp_path / "runs" / "latest").mkdir(parents=True)
+    shutil.copy(ckpts["llm"], tmp_path / "runs" / "latest" / "checkpoint.pt")
+    monkeypatch.chdir(tmp_path)
+    env = {}
+    exec(compile(blocks["Python"], "README.md", "exec"), env)
+    r, b = ex["llm"]["restored"], ex["llm"]["trial"]
+    goals = torch.tensor([[0.4, 0.1], [0.55, -0.2]])
+    with torch.no_grad():
+        assert E.relative_error(env["actions"], r.learner(goals.expand(3, -1, -1))[b]) <= 1e-6
+    assert env["model"].metadata["trial"] == b
+    shutil.copy(ex["llm"]["files"]["onnx"], tmp_path / "model.onnx")
+    out = _run(BLOCK.format(blocked={"gbtorch", "torch"}) + blocks["onnxruntime"], tmp_path).stdout
+    assert out.startswith("{'j1': ") and f"trial {b} D^X {ex['llm']['model'].metadata['dx']}" in out, out
 
 
 # -- bad input (README "Bad input") ---------------------------------------------------------------------------
