@@ -200,7 +200,7 @@ def serve(cfg: dict, args) -> int:
         sock.bind(args.bind)
     except zmq.ZMQError as e:
         sock.close(0)
-        raise ConfigError(f"cannot bind {args.bind} ({e}); give another --bind tcp://HOST:PORT") from None
+        raise ConfigError(f"cannot bind {args.bind} ({zmq.strerror(e.errno)}); give another --bind tcp://HOST:PORT") from None
     stop = []
     old = {s: signal.signal(s, lambda *_: stop.append(1)) for s in (signal.SIGINT, signal.SIGTERM)}
     print(f"serving {summary(section_of(server.plant('float32')))} on {sock.getsockopt_string(zmq.LAST_ENDPOINT)} "

@@ -131,6 +131,7 @@ def test_wire_round_trip_is_exact():
     assert torch.equal(back.view(torch.int32)[torch.isfinite(t)], t.view(torch.int32)[torch.isfinite(t)])
     assert torch.isnan(back[2, 1]) and wire.rows(t)[2][1] is None
     assert wire.tensor([[1.0, 2.0]], (1, 3), torch.float32) is None          # wrong shape: malformed
+    assert torch.isnan(wire.tensor([None, [1.0, None]], (2, 2), torch.float32)).tolist() == [[True, True], [False, True]]
     assert wire.decode(b"\x00 garbled") is None and wire.decode(b'{"v": 99}') is None
 
 
@@ -177,6 +178,23 @@ def test_server_checks_against_the_preset(pool):
     with pytest.raises(ConfigError, match="--address applies to a remote plant"):
         from gbtorch.train_cli import config_from_args, parse_args
         config_from_args(parse_args(["robots/planar5.toml", "--address", ep]))
+
+
+def test_serve_flags_are_one_line_errors(pool, capfd):
+    from gbtorch.serve import main as serve_main
+
+    planar5 = str(ROOT / "robots" / "planar5.toml")
+    for flags, line in ((["--drop", "2"], "error: --drop must be a probability in [0, 1], got 2.0"),
+                        (["--latency", "-1"], "error: --latency must be a finite number >= 0, got -1.0"),
+                        (["--bind", pool["plain"][1]], f"error: cannot bind {pool['plain'][1]} (Address already in use)"),
+                        ([], None)):
+        if line is None:              # a remote preset cannot be served
+            assert serve_main([str(ROOT / "robots" / "remote.toml")]) == 2
+            assert "its plant is itself remote" in capfd.readouterr().err
+            continue
+        assert serve_main([planar5, *flags]) == 2
+        err = capfd.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(line), err
 
 
 def test_max_step_is_enforced_before_sending(pool):
