@@ -2,6 +2,7 @@
 
     python benchmarks/speed.py [--dofs 5 20 50] [--batches 1 100 1000] [--seconds 2] [--no-presets] [--compile]
     python benchmarks/speed.py --memory [--compile] [--kernel eager]   # peak RSS at B = 1000, m = 50, 1000 movements
+    python benchmarks/speed.py --breakdown     # per-sample microseconds: forward, learning step, rest of the loop
 
 Table 1, the whole Algorithm 2 loop (LLM, one learning step per sample) on the closed-form planar arm and
 on the committed URDF through the fused FK, in trial-samples/s, with the LLM's fused kernel (llm_fused.py, the
@@ -190,6 +191,34 @@ def memory(movements: int = 1000, B: int = 1000, m: int = 50, every: int = 25, c
               f"(capacity {loop.learner.capacity})", flush=True)
 
 
+def breakdown(m: int = 20, batches=(1, 100, 1000)) -> None:
+    """Where a sample's CPU time goes (URDF loop, one thread): the whole sample, the LLM's forward and learning
+    step timed alone on the loop's state (w = 0, state restored), and the rest of the loop, per kernel."""
+    def us(fn, n):
+        for _ in range(10):
+            fn()
+        t0 = time.process_time()
+        for _ in range(n):
+            fn()
+        return (time.process_time() - t0) / n * 1e6
+
+    print(f"# m = {m}, CPU microseconds per sample\n{'B':>5} {'kernel':>6} {'sample':>8} {'forward':>8} {'learn':>8} "
+          f"{'rest':>8} {'units':>5}")
+    for B in batches:
+        for kernel in ("fused", "eager"):
+            loop, n = planar_loop(m, B, kind="urdf", kernel=kernel), 400 if B < 1000 else 40
+            with torch.no_grad():
+                loop.run_movements(40 if B <= 100 else 10)
+                g, x, q = loop.learner, loop.x_prev.clone(), loop.q_prev.clone()
+                sample, state = us(loop.sample, n), {k: v.clone() for k, v in g.state_dict().items()}
+                w = torch.zeros(B)
+                fwd = us(lambda g=g, x=x: g(x), n)
+                learn = us(lambda g=g, x=x, q=q, w=w: g.learn(x, q, w, 0.1), n)
+                g.load_state_dict(state)
+            print(f"{B:>5} {kernel:>6} {sample:8.0f} {fwd:8.0f} {learn:8.0f} {sample - fwd - learn:8.0f} "
+                  f"{int(g.count.max()):>5}", flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--dofs", type=int, nargs="+", default=[5, 20, 50])
@@ -200,11 +229,14 @@ def main(argv=None):
     ap.add_argument("--compile", action="store_true", help="also the URDF loop under torch.compile (compiled.py)")
     ap.add_argument("--rule", default="blend", help="the LLM rule of every loop and of the NumPy reference (default: "
                     "the run default, blend)")
+    ap.add_argument("--breakdown", action="store_true", help="only where a sample's time goes (m = 20, both kernels)")
     ap.add_argument("--kernel", default="fused", help="the LLM kernel of the --memory run (default: the run default)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     if args.memory:
         return memory(compiled=args.compile, rule=args.rule, kernel=args.kernel)
+    if args.breakdown:
+        return breakdown()
     loop_table(args.dofs, args.batches, args.seconds, args.compile, args.rule)
     print()
     step_table(args.dofs, args.batches, args.seconds, not args.no_presets)
