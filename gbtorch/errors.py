@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import sys
 import warnings
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parent
 
 
 class ConfigError(ValueError):
@@ -36,9 +39,22 @@ def message(e: BaseException) -> str:
     return str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
 
 
+def is_ours(category, filename) -> bool:
+    """Whether a warning is one of gbtorch's own: a UserWarning (what `warnings.warn` issues) from a file of
+    this package. A RuntimeWarning from NumPy arithmetic is attributed to the gbtorch line that did the
+    arithmetic, so the file alone does not tell; the category does."""
+    try:
+        return issubclass(category, UserWarning) and Path(filename).resolve().is_relative_to(PACKAGE)
+    except (TypeError, ValueError, OSError):
+        return False
+
+
 def _warning_line(msg, category, filename, lineno, file=None, line=None):
-    """Warnings as one line `warning: ...` on stderr (no source path and code line)."""
-    print(f"warning: {msg}", file=sys.stderr if file is None else file, flush=True)
+    """gbtorch's own warnings as one line `warning: ...` on stderr (no source path and code line); anyone
+    else's (a NumPy RuntimeWarning, a library's deprecation) keeps Python's form with its file and line, so it
+    is not mistaken for one of ours."""
+    text = f"warning: {msg}\n" if is_ours(category, filename) else warnings.formatwarning(msg, category, filename, lineno, line)
+    print(text, end="", file=sys.stderr if file is None else file, flush=True)
 
 
 def guarded(command, argv) -> int:

@@ -20,7 +20,7 @@ import warnings
 import torch
 
 from . import config as C
-from .errors import guarded
+from .errors import guarded, is_ours
 from .flags import home_value, join_negative_values
 from .spec.goals import build_goals
 from .spec.learners import AUTO_RADIUS
@@ -97,8 +97,11 @@ def robot_lines(urdf: str, ee: str | None = None, home="auto", goals: dict | Non
                  f"{float(conditioning(plant, plant.home[None], reach)):.3f} (0 = singular)")
     lines.append(f"reach (half the sampled workspace's largest extent): {reach:.4g} m; LLM radius (auto) "
                  f"{AUTO_RADIUS} x reach = {AUTO_RADIUS * reach:.4g} m")
-    for w in caught:
-        lines.append(f"warning: {w.message}")
+    for w in caught:       # gbtorch's own warnings are lines of the report; anyone else's go to the usual filters
+        if is_ours(w.category, w.filename):
+            lines.append(f"warning: {w.message}")
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     if sim is not None:
         lines.append(sag_line({**pcfg, **sim, "type": "mujoco", "home": list(plant.joint_home)}))
     gcfg = goals or {"auto": True}

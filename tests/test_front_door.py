@@ -1,17 +1,16 @@
 """The front door: `gbtorch train|eval|info` (and `python -m gbtorch`) give what train.py and gbtorch-eval give;
 checkpoints written by main 5fd1412 evaluate to the rows that run wrote; a bug is a traceback, not exit 2."""
-import csv
 import json
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-FIX = ROOT / "tests" / "fixtures" / "main_5fd1412"
 sys.path.insert(0, str(ROOT))
+
+from fixture_compare import EVAL, FIX, RTOL, assert_rows_close, eval_row, last_row  # noqa: E402
 
 import train as T  # noqa: E402
 from gbtorch import cli  # noqa: E402
@@ -52,20 +51,13 @@ def test_cli_main_dispatches_to_the_commands(tmp_path, capsys):
     assert err.startswith("error: unknown command 'trian'") and len(err.splitlines()) == 1
 
 
-def _last_row(path: Path) -> dict:
-    return list(csv.DictReader(path.open()))[-1]
-
-
-@pytest.mark.parametrize("ckpt,metrics", [("planar5_checkpoint.pt", "planar5_metrics.csv"),
-                                          ("bha_checkpoint.pt", "bha_metrics.csv")])
-def test_main_5fd1412_checkpoint_evaluates_to_its_last_row(capsys, ckpt, metrics):
+@pytest.mark.parametrize("ckpt", list(EVAL))
+def test_main_5fd1412_checkpoint_evaluates_to_its_last_row(capsys, ckpt):
+    """D^X median and q90, the home median and the movement count of eval = the checkpoint's last metrics row
+    (written on another machine: within the measured tolerance, tests/fixture_compare.py)."""
     assert evaluation.main([str(FIX / ckpt), "--json"]) == 0
-    res = json.loads(capsys.readouterr().out)
-    last = _last_row(FIX / metrics)
-    assert res["dx"]["median"] == float(last["dx_median"]) and res["dx"]["q90"] == float(last["dx_q90"])
-    # metrics.csv's home_median is torch's lower median over trials, eval's "median" the interpolated one
-    assert float(torch.tensor(res["home"]["per_trial"]).median()) == float(last["home_median"])
-    assert res["movements"] == int(last["movement"])
+    got = [eval_row(json.loads(capsys.readouterr().out))]
+    assert_rows_close(got, last_row(EVAL[ckpt], got[0]), RTOL["eval"], ckpt)
 
 
 def test_a_bug_is_a_traceback_not_exit_2(tmp_path, monkeypatch, capsys):

@@ -73,3 +73,42 @@ def test_train_info_uses_the_flags(tmp_path, capsys):
     assert "f(q_home) = [1, 0] m; conditioning sigma_min(J)/reach = 0.000 (0 = singular)" in out   # stretched
     assert "goals: not usable: auto goals: no box around the home effector [1.0, 0.0] is reachable" in out
     assert not (tmp_path / "runs").exists()
+
+
+def test_info_of_every_auto_arm_and_of_tiago_and_icub_raises_no_runtime_warning():
+    """Issue 21: `info tiago --ee arm_tool_link` printed NumPy's `invalid value encountered in divide` (a fixed
+    joint's 0 0 0 axis normalised) as one of ours. Every arm robots.py --auto uses, and tiago and icub, run here
+    with RuntimeWarnings as errors."""
+    import subprocess
+
+    from gbtorch.plants.robots import available
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from robots import AUTO_ARMS
+
+    arms = {**AUTO_ARMS, "tiago": "arm_tool_link", "icub": "r_hand"}
+    if not all(available().get(r, False) for r in arms):
+        pytest.skip("robots not installed (pip install -e .[robots])")
+    code = ("import sys; from gbtorch import cli; "
+            f"sys.exit(max(cli.main(['info', r, '--ee', ee]) for r, ee in {sorted(arms.items())!r}))")
+    p = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-c", code], cwd=ROOT, capture_output=True,
+                       text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "RuntimeWarning" not in p.stderr and "invalid value" not in p.stdout + p.stderr
+    assert p.stdout.count("f(q_home) = ") == len(arms)
+
+
+def test_warning_lines_are_ours_and_foreign_warnings_keep_their_source(capsys):
+    """The one-line form is for gbtorch's own warnings; a warning from elsewhere keeps file, line and category."""
+    import warnings
+
+    from gbtorch import errors
+    from gbtorch.plants import posture
+
+    errors._warning_line("home posture is nearly singular", UserWarning, posture.__file__, 132)
+    errors._warning_line("invalid value encountered in divide", RuntimeWarning, warnings.__file__, 7)
+    errors._warning_line("invalid value encountered in divide", RuntimeWarning, posture.__file__, 9)  # NumPy's, in our file
+    err = [l for l in capsys.readouterr().err.splitlines() if not l.startswith(" ")]   # less Python's source lines
+    assert err[0] == "warning: home posture is nearly singular"
+    assert err[1].startswith(f"{warnings.__file__}:7: RuntimeWarning: invalid value encountered in divide")
+    assert err[2].startswith(f"{posture.__file__}:9: RuntimeWarning: invalid value encountered in divide")

@@ -12,6 +12,10 @@ trial, the 1/(2L) of 2.15 / 4.6); on the plain sum rate 0.2 would diverge with N
 [choice] Each path's first sample has no predecessor, so it carries no weight and is left out.
 [choice] E^v: A, b with N(0, 1) entries, then each joint's row scaled so that max over X* of |e_i|
 is exactly R (the thesis only requires |e_i| ≤ R on X*; a linear e_i peaks on the goal set's vertices).
+[choice] A target equal to the one before (a goal drawn twice in a row) repeats the command: zero motion, so
+w = 0 (SPEC's zero-motion rule), set explicitly. Computed, the batched command of two equal targets can differ
+in the last bit on some BLAS paths, and ||dx|| / ||dq|| of two rounding residues is anything (about 1 on one
+MKL path, 0/0 on another): that alone moved W by 3e-3 after two epochs between CPUs (issue 21).
 """
 from __future__ import annotations
 
@@ -145,6 +149,7 @@ def epoch_goal_babbling(plant: Plant, learner: nn.Module, goals: torch.Tensor, p
         qv, xv = plant.step(qv)  # (B, V, T, m), (B, V, T, n)
         dxs = (xs[:, 1:] - xs[:, :-1])[:, None].expand(B, V, T - 1, n)
         w = goal_babbling_weight(dxs, xv[:, :, 1:] - xv[:, :, :-1], qv[:, :, 1:] - qv[:, :, :-1])  # (5.7-5.9)
+        w = w.masked_fill((dxs == 0).all(-1), 0.0)               # a repeated target: zero motion (docstring)
         X = torch.cat([xv[:, :, 1:].reshape(B, -1, n), x_home.expand(B, 1, n)], 1)
         Q = torch.cat([qv[:, :, 1:].reshape(B, -1, m), q_home.expand(B, 1, m)], 1)
         Wt = torch.cat([w.reshape(B, -1), torch.full((B, 1), float(V), dtype=dtype)], 1)  # home ×V, weight 1 (5.10)

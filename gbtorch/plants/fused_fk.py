@@ -239,7 +239,8 @@ FIXED, REVOLUTE, PRISMATIC = 0, 1, 2
 def chain_frames(chain) -> tuple[np.ndarray, np.ndarray, list[int]]:
     """Per joint of the chain (root first): origin (J, 4, 4), unit axis (J, 3) and kind (FIXED, REVOLUTE, PRISMATIC)."""
     origins = np.stack([np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=float) for j in chain])
-    axes = np.stack([_unit(j.axis if j.axis is not None else (1.0, 0.0, 0.0)) for j in chain])
+    # a fixed joint's axis is never used, and URDFs give it as 0 0 0 (tiago, icub): (1, 0, 0) there, not 0/0
+    axes = np.stack([_unit(j.axis if j.type in MOVING and j.axis is not None else (1.0, 0.0, 0.0)) for j in chain])
     kinds = [PRISMATIC if j.type == "prismatic" else REVOLUTE if j.type in MOVING else FIXED for j in chain]
     return origins, axes, kinds
 
