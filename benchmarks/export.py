@@ -1,6 +1,6 @@
 """Export sizes and per-goal inference time (issue 23): for each learner, a short run is trained and saved, its best
 trial taken out (gbtorch.inverse_model) and exported (gbtorch.export) as TorchScript and ONNX; then, in the same
-process, one thread each, the time per goal of a call on N = 1 and N = 1000 goals (half in the training goals' box,
+process, one thread, in interleaved blocks, the time per goal of a call on N = 1 and N = 1000 goals (half in the training goals' box,
 half outside) of: the checkpoint's learner (all B trials at once, as gbtorch evaluates), the plain module
 (inverse_model, eager), the TorchScript file (torch.jit.load) and the ONNX file (onnxruntime). Median over repeats.
 
@@ -35,15 +35,20 @@ CASES = {   # name: (preset, [learner] section or None for the preset's, movemen
 }
 
 
-def median_time(fn, x, repeats: int) -> float:
-    for _ in range(3):
-        fn(x)
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn(x)
-        ts.append(time.perf_counter() - t0)
-    return sorted(ts)[len(ts) // 2]
+def median_times(calls: dict, x, repeats: int, rounds: int = 5) -> dict:
+    """Median seconds per call of each callable on x: `rounds` rounds, in each a block of repeats / rounds calls of
+    every callable in turn (warm within a block, as a controller calling one model; a load change hits all)."""
+    for fn in calls.values():
+        for _ in range(10):         # TorchScript's profiling executor specialises on the first calls of a shape
+            fn(x)
+    ts = {k: [] for k in calls}
+    for _ in range(rounds):
+        for k, fn in calls.items():
+            for _ in range(max(1, repeats // rounds)):
+                t0 = time.perf_counter()
+                fn(x)
+                ts[k].append(time.perf_counter() - t0)
+    return {k: sorted(v)[len(v) // 2] for k, v in ts.items()}
 
 
 def goals_for(r, n: int) -> torch.Tensor:
@@ -89,8 +94,8 @@ def one(name, preset, learner, movements, trials, repeats, tmp: Path) -> dict:
     with torch.no_grad():
         for n in (1, 1000):
             g = goals_for(r, n)
-            for what, fn in calls.items():
-                row[f"{what}@{n}"] = 1e6 * median_time(fn, g, repeats if n == 1 else max(5, repeats // 10)) / n
+            for what, t in median_times(calls, g, repeats if n == 1 else max(5, repeats // 10)).items():
+                row[f"{what}@{n}"] = 1e6 * t / n
     return row
 
 

@@ -29,7 +29,7 @@ from .learners.internal import TRANSFORMS, InternalCoordinates
 from .learners.llm import LocallyLinearMap
 from .learners.polynomial import Polynomial, polynomial_features
 from .spec.learners import from_record, record
-from .spec.plants import coords_of, section_of
+from .spec.plants import coords_of, portable, section_of
 
 FORMAT = "gbtorch-inverse-model"
 
@@ -232,7 +232,7 @@ def metadata_of(r, b: int, how: str, dx: torch.Tensor, clamp: bool) -> dict:
         "movements": int(r.loop.movements), "samples": int(r.loop.t),
         "dx": float(dx[b]), "dx_median_over_trials": float(dx.median()), "goal_count": int(r.goals.shape[0]),
         "goals": r.goals.detach().cpu().tolist(),
-        "plant_section": (spec.get("plant") or sec),
+        "plant_section": spec.get("plant") or portable(sec),             # format 2 checkpoints hold no spec
     }
 
 

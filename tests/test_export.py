@@ -326,6 +326,12 @@ def test_export_and_eval_from_the_front_door(work, tmp_path, capsys):
     dx = float(measures(r.plant, r.learner, r.goals)["dx"][1])
     row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("D^X over trials"))
     assert float(row.split()[3]) == pytest.approx(1000 * dx, abs=0.006)                       # the table's mean, mm
+    held = ["--goals", "0.1:0.7:3,-0.3:0.3:3", "--json"]
+    assert gbtorch_main(["eval", "--model", str(out), *held]) == 0
+    copy = json.loads(capsys.readouterr().out)
+    assert gbtorch_main(["eval", str(ckpts["llm"]), *held]) == 0
+    orig = json.loads(capsys.readouterr().out)
+    assert copy["goals"]["count"] == 9 and copy["dx"]["per_trial"][0] == pytest.approx(orig["dx"]["per_trial"][1], rel=1e-5)
     assert gbtorch_main(["--help"]) == 0 and "  export " in capsys.readouterr().out
 
 
