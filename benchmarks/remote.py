@@ -4,7 +4,7 @@ against the same plant in process, in the same run; and a faulted run that must 
 
 Rates: for planar5 and UR5, B = 1 and 20, server latency 0 and 5 ms: loop steps/s (one step = B trial-samples)
 of `loop.run_movements(M)` (no evaluation) in process and remote, and whether the two runs' learners end
-bit-identical. Faulted: robots/remote.toml (planar5, 10 trials, 1000 movements) against a server with
+bit-identical. Faulted: robots/remote.toml (planar5, 50 trials, 1000 movements) against a server with
 --drop 0.01 --nan 0.01 --die-after N, restarted on the same port when it dies; checks that the run finishes
 with every metrics row (0, 10, ..., 1000), skipped_samples == the NaNs both servers injected, no command
 executed twice (steps of both servers == samples), and its final median D^X within 10 % of the in-process run's.
@@ -97,11 +97,11 @@ def rates(movements: int, latency_movements: int, robots, trials) -> list[dict]:
     return rows
 
 
-def faulted(movements: int, die_after: int, timeout: float) -> dict:
+def faulted(movements: int, die_after: int, timeout: float, trials: int) -> dict:
     """The faulted remote run against the in-process run of the same preset."""
     out = Path(tempfile.mkdtemp(prefix="gb_remote_"))
     cfg = C.load_preset(ROOT / "robots" / "planar5.toml")
-    cfg["run"]["movements"] = movements
+    cfg["run"].update(movements=movements, trials=trials)
     t0 = time.perf_counter()
     ref = train(cfg, out / "inproc", quiet=True, plots=False)
     t_in = time.perf_counter() - t0
@@ -116,7 +116,7 @@ def faulted(movements: int, die_after: int, timeout: float) -> dict:
     threading.Thread(target=restart, daemon=True).start()
     rcfg = C.load_preset(ROOT / "robots" / "remote.toml")
     rcfg["plant"].update(address=ep, timeout=timeout, retries=600)
-    rcfg["run"]["movements"] = movements
+    rcfg["run"].update(movements=movements, trials=trials)
     t0 = time.perf_counter()
     got = train(rcfg, out / "remote", quiet=True, plots=False)
     t_re = time.perf_counter() - t0
@@ -146,6 +146,8 @@ def main(argv=None):
     ap.add_argument("--skip-faults", action="store_true")
     ap.add_argument("--only-faults", action="store_true")
     ap.add_argument("--fault-movements", type=int, default=1000)
+    ap.add_argument("--fault-trials", type=int, default=50, help="trials of the faulted run (D^X is a median over "
+                    "them: 10 trials' median moves by 25 %% between runs that differ in one skipped sample)")
     ap.add_argument("--timeout", type=float, default=0.1, help="client timeout of the faulted run (s)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
@@ -160,7 +162,8 @@ def main(argv=None):
                   f"| {r['remote_steps_s']:.0f} | {r['ratio']:.2f} | {r['remote_trial_samples_s']:.0f} "
                   f"| {'yes' if r['identical'] else 'NO'} |")
     if not args.skip_faults:
-        f = faulted(args.fault_movements, die_after=args.fault_movements * 25 // 2, timeout=args.timeout)
+        f = faulted(args.fault_movements, die_after=args.fault_movements * 25 // 2, timeout=args.timeout,
+                    trials=args.fault_trials)
         print(json.dumps(f, indent=2))
 
 

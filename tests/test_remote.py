@@ -233,9 +233,8 @@ def test_lost_server_stops_as_sigterm_and_resume_continues(servers, reference, t
     assert f"stop: the robot server at {ep} did not answer 3 tries of 0.3 s" in io.err
     assert json.loads(io.out)["samples"] == 100 and (out / "checkpoint.pt").is_file()
     assert servers.stats(first)["steps"] == 100
-    second = servers.start(bind=ep)
-    servers.endpoint(second)
-    assert run_train("--resume", str(out)) == 0
+    second = servers.start()                           # back, on another port: --address moves the resumed run
+    assert run_train("--resume", str(out), "--address", servers.endpoint(second)) == 0
     assert (out / "metrics.csv").read_bytes() == reference
     assert servers.stats(second)["steps"] == SAMPLES - 100
 
