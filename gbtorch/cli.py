@@ -7,11 +7,19 @@ import sys
 from . import eval as evaluation
 from . import export_cli, info, serve, train_cli
 
+
+def _sweep(argv, prog):
+    from .sweep import main  # imports Ray only when a sweep runs
+
+    return main(argv, prog=prog)
+
+
 COMMANDS = {
     "train": ("train an inverse model by online goal babbling (preset, URDF or robot name)", train_cli.main),
     "eval": ("evaluate a checkpoint on its goals or held-out ones", evaluation.main),
     "info": ("what gbtorch sees of a robot: links, joints, home, reach, auto goals", info.main),
     "export": ("one trial of a run as a TorchScript or ONNX file that runs without gbtorch", export_cli.main),
+    "sweep": ("a parameter study as a Ray Tune experiment, locally or on a cluster (gbtorch-sweep)", _sweep),
     "serve": ("serve a preset's plant to remote training over ZeroMQ (a robot server; fault injection)", serve.main),
 }
 

@@ -151,6 +151,20 @@ def test_bad_input_one_line_nothing_written(tmp_path, capsys, text, argv, words)
     assert not out.exists()
 
 
+def test_gbtorch_sweep_is_the_front_door_to_gbtorch_sweep(tmp_path, capsys):
+    """Issue 27 item 6: `gbtorch sweep ...` is gbtorch-sweep (it answered "unknown command 'sweep'" before)."""
+    from gbtorch import cli
+
+    bad = [str(sweep_file(tmp_path, SWEEP.replace("babbling.lr", "babbling.lrr"))), "--out", str(tmp_path / "out")]
+    assert cli.main(["sweep", *bad]) == 2
+    via_door = capsys.readouterr().err
+    assert S.main(bad) == 2
+    assert capsys.readouterr().err == via_door and "unknown parameter path 'babbling.lrr'" in via_door
+    with pytest.raises(SystemExit):
+        cli.main(["sweep", "--help"])
+    assert capsys.readouterr().out.startswith("usage: gbtorch sweep ")
+
+
 def test_other_sweep_in_out_is_refused(tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()

@@ -41,8 +41,8 @@ from .report import QNAMES, QS, columns, format_table, write_csv, write_plots  #
 from .spec import REPO, SIZE_KEYS, TOP_KEYS, cell_config, cell_id, load_sweep, resolve_preset  # noqa: F401
 
 
-def parse_args(argv=None):
-    ap = argparse.ArgumentParser(prog="gbtorch-sweep", description=__doc__,
+def parse_args(argv=None, prog: str = "gbtorch-sweep"):
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("sweep", help="sweep file (TOML), e.g. robots/sweeps/lr.toml")
     ap.add_argument("--trials", type=int, help="trials per cell (overrides the sweep file)")
@@ -57,8 +57,9 @@ def parse_args(argv=None):
     return ap.parse_args(argv)
 
 
-def main(argv=None) -> int:
-    args = parse_args(argv)
+def main(argv=None, prog: str = "gbtorch-sweep") -> int:
+    """`gbtorch sweep ...` / gbtorch-sweep: exit 0, 130 when interrupted, 2 with one line for a user error."""
+    args = parse_args(argv, prog)
     try:
         for flag in ("trials", "movements", "seeds", "max_concurrent"):
             v = getattr(args, flag)
