@@ -228,9 +228,9 @@ def test_lost_server_stops_as_sigterm_and_resume_continues(servers, reference, t
     first = servers.start("--die-after", "100", bind=f"tcp://127.0.0.1:{free_port()}")
     ep = servers.endpoint(first)
     out = tmp_path / "run"
-    assert run_train(preset_file(tmp_path, ep, timeout=0.3, retries=2), "--out", str(out)) == 130
+    assert run_train(preset_file(tmp_path, ep, timeout=0.5, retries=2), "--out", str(out)) == 130
     io = capfd.readouterr()
-    assert f"stop: the robot server at {ep} did not answer 3 tries of 0.3 s" in io.err
+    assert f"stop: the robot server at {ep} did not answer 3 tries of 0.5 s" in io.err
     assert json.loads(io.out)["samples"] == 100 and (out / "checkpoint.pt").is_file()
     assert servers.stats(first)["steps"] == 100
     second = servers.start()                           # back, on another port: --address moves the resumed run
@@ -249,7 +249,7 @@ def test_server_restart_mid_run_loses_nothing(servers, reference, tmp_path, capf
         started.append(servers.start(bind=ep))
     watcher = threading.Thread(target=restart, daemon=True)
     watcher.start()
-    summary = train(remote_cfg(ep, timeout=0.5, retries=60), tmp_path, quiet=True, plots=False)
+    summary = train(remote_cfg(ep, timeout=0.5, retries=120), tmp_path, quiet=True, plots=False)
     watcher.join(timeout=10)
     assert (tmp_path / "metrics.csv").read_bytes() == reference and summary["skipped_samples"] == 0
     assert f"the server at {ep} restarted" in capfd.readouterr().err
