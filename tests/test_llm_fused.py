@@ -164,3 +164,14 @@ def test_the_eager_forward_of_a_fused_learner_sees_the_units_the_kernel_inserted
         got = fused(x)
     with torch.no_grad():
         torch.testing.assert_close(got.detach(), fused(x), rtol=1e-12, atol=1e-13)
+
+
+@needs_numba
+def test_a_graph_built_before_a_fused_step_is_refused_as_after_an_in_place_op():
+    (_, fused), g = _pair("local", dtype=torch.float64)
+    x = torch.rand(8, 2, generator=g, dtype=torch.float64).requires_grad_()
+    with torch.enable_grad():
+        loss = fused(x).square().sum()                  # dg/dx: autograd saves W
+    _feed([fused], g, 1, 0.1, torch.float64)
+    with pytest.raises(RuntimeError, match="modified"):           # "... has been modified inplace"
+        loss.backward()

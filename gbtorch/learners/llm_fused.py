@@ -12,10 +12,10 @@ count[b] used units are visited (unused slots hold exact zeros in eager, so skip
 
 The trial loop is serial; the sums over units (`_sum`, `_dot`) are vectorised, in an order that this
 machine's build and the trial's unit count fix, not B, so trial b's bits do not depend on B and a resumed
-run repeats itself bit for bit (tests/test_llm_fused.py). Arithmetic stays in the tensors' dtype (constants come in as a
-typed array): float64 matches the NumPy reference to rounding, float32 the eager path to a measured
-tolerance (tests/test_reference.py). numba is the extra `[fast]`; without it `AVAILABLE` is False and
-llm.py stays on its eager path.
+run repeats itself bit for bit. Arithmetic stays in the tensors' dtype (constants come in as a typed array):
+float64 matches the NumPy reference to rounding (tests/test_reference.py), float32 the eager path to a measured
+1e-5 relative, not bit for bit (tests/test_llm_fused.py). numba is the extra `[fast]`; without it `AVAILABLE`
+is False and llm.py stays on its eager path.
 """
 from __future__ import annotations
 
@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 import torch
+from torch.autograd.graph import increment_version
 
 from .llm_experienced import ANNEAL, DECAY, FADE, FAST, LATE
 
@@ -275,6 +276,8 @@ def learn_step(llm, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> No
         if e is None or e[0] != lr:
             e = llm._cache["eta"] = (lr, np.full(llm.trials, lr, W.dtype))
         eta = e[1]
-    if learn(_numpy(x, dt), _numpy(q, dt), _numpy(w, dt), eta, P, W, o, count, resp, RULES[llm.rule], cst):
-        llm._cache.pop("derived", None)          # prototypes were written behind the version counter
+    learn(_numpy(x, dt), _numpy(q, dt), _numpy(w, dt), eta, P, W, o, count, resp, RULES[llm.rule], cst)
+    # the writes went around torch: bump the version counters, as in-place torch ops do, so autograd refuses a
+    # graph built before this step and llm.py's derived caches see the new prototypes
+    increment_version([t for t in (llm.prototypes, llm.W, llm.o, llm.count, llm._buffers.get("resp")) if t is not None])
     llm._cache.pop("seen", None)
