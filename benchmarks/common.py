@@ -26,9 +26,9 @@ def planar_plant(m: int, kind: str = "planar", dtype=torch.float32):
 
 
 def planar_loop(m: int, trials: int, lr: float = 0.1, seed: int = 0, kind: str = "planar", rule: str = "blend",
-                dtype=torch.float32, kernel: str = "fused") -> OnlineGoalBabbling:
+                dtype=torch.float32, kernel: str = "eager") -> OnlineGoalBabbling:
     """Ch. 6 setup: sigma by (6.14), sigma_delta = 0.1 sigma, d = 0.1, L = 25, p_home = 0.1, 5x5 goals; the LLM
-    with the run defaults (rule blend, kernel fused)."""
+    with the run defaults (rule blend, kernel eager; speed.py passes kernel="fused" for its fused column)."""
     plant = planar_plant(m, kind, dtype)
     s = planar_sigma(m)
     llm = LocallyLinearMap(trials, 2, m, plant.home, plant.home_outcome(), radius=0.1, rule=rule, kernel=kernel,

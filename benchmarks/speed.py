@@ -5,8 +5,8 @@
     python benchmarks/speed.py --breakdown     # per-sample microseconds: forward, learning step, rest of the loop
 
 Table 1, the whole Algorithm 2 loop (LLM, one learning step per sample) on the closed-form planar arm and
-on the committed URDF through the fused FK, in trial-samples/s, with the LLM's fused kernel (llm_fused.py, the
-run default) and, column "eager", the URDF loop with the eager kernel; next to the NumPy reference
+on the committed URDF through the fused FK, in trial-samples/s, with the LLM's fused kernel (llm_fused.py, opt-in:
+the default stays eager) and, column "eager", the URDF loop with the eager kernel; next to the NumPy reference
 (benchmarks/reference.py: one trial, float64, the same formulas) at the same m, and the ratio URDF / NumPy
 with the issue's target (issues 13, 28; B = 1, m = 20: >= 1; B = 100: >= 50; B = 1000: >= 150). Column "limit":
 the cache-resident limit, one read + write of every used parameter (W, o) of every trial per sample in numba
@@ -230,7 +230,7 @@ def main(argv=None):
     ap.add_argument("--rule", default="blend", help="the LLM rule of every loop and of the NumPy reference (default: "
                     "the run default, blend)")
     ap.add_argument("--breakdown", action="store_true", help="only where a sample's time goes (m = 20, both kernels)")
-    ap.add_argument("--kernel", default="fused", help="the LLM kernel of the --memory run (default: the run default)")
+    ap.add_argument("--kernel", default="fused", help="the LLM kernel of the --memory run (default: fused; the run default is eager)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     if args.memory:
