@@ -13,10 +13,10 @@ ramped to the command in L = 25 samples of the preset's settle):
 D^X model is the same learners' D^X through the kinematic FK (what a model-based check sees). Rates:
 trial-samples/s of the whole loop at B = 1 and B = 20 on MujocoPlant and UrdfPlant, in the same run.
 
-    OMP_NUM_THREADS=1 python benchmarks/mujoco.py                      # 20 trials x 3000 movements
-    OMP_NUM_THREADS=1 python benchmarks/mujoco.py --trials 10 --movements 600 --presets so101_mujoco
-    for p in ur5_mujoco so101_mujoco panda_mujoco; do python benchmarks/mujoco.py --presets $p --json /tmp/$p.json; done
-    python benchmarks/mujoco.py --merge /tmp/{ur5,so101,panda}_mujoco.json
+    OMP_NUM_THREADS=1 python benchmarks/sim.py                      # 20 trials x 3000 movements
+    OMP_NUM_THREADS=1 python benchmarks/sim.py --trials 10 --movements 600 --presets so101_mujoco
+    for p in ur5_mujoco so101_mujoco panda_mujoco; do python benchmarks/sim.py --presets $p --json /tmp/$p.json; done
+    python benchmarks/sim.py --merge /tmp/{ur5,so101,panda}_mujoco.json
 """
 from __future__ import annotations
 
@@ -30,8 +30,7 @@ from pathlib import Path
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-# this file is named like the mujoco package: drop its directory from the path so `import mujoco` finds MuJoCo
-sys.path[:] = [str(ROOT)] + [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+sys.path.insert(0, str(ROOT))
 
 from gbtorch import config as C  # noqa: E402
 from gbtorch.evaluate import measures  # noqa: E402
