@@ -33,7 +33,7 @@ max_concurrent = 1
 preset = ["planar2", "planar5"]
 babbling.lr = [0.1, 0.5]
 """
-TIMING = {"seconds", "samples_per_s"}
+TIMING = {"seconds", "samples_per_s", *S.report.RUN_COLS}  # how a cell ran: timing, node, attempts
 
 
 def sweep_file(tmp_path, text=SWEEP, name="s.toml"):
@@ -45,6 +45,11 @@ def sweep_file(tmp_path, text=SWEEP, name="s.toml"):
 def read_csv(path):
     with open(path) as f:
         return list(csv.DictReader(f))
+
+
+def log_lines(path):
+    """A cell's log.txt without its "node ID HOST" lines (where each start ran)."""
+    return [ln for ln in path.read_text().splitlines() if not ln.startswith("node ")]
 
 
 def run_sweep(*argv, env=None, **kw):
@@ -89,12 +94,16 @@ def test_sweep_killed_resumed_equals_uninterrupted(tmp_path):
     _, err = p.communicate(timeout=180)
     assert p.returncode == 0, err
     for i in finished:
-        assert (cells / i / "log.txt").read_text().splitlines() == ["start"], i
+        assert log_lines(cells / i / "log.txt") == ["start"], i
         assert {f: (cells / i / f).stat().st_mtime_ns for f in stamps[i]} == stamps[i], i
     for i in interrupted:
-        log = (cells / i / "log.txt").read_text().splitlines()
+        log = log_lines(cells / i / "log.txt")
         assert log[0] == "start" and log[1].startswith("interrupted at sample"), log
         assert log[2].startswith("resume from checkpoint.pt at sample ") and int(log[2].split()[-1]) > 0, log
+        row = [r for r in read_csv(out / "sweep.csv") if r["cell"] == i][0]
+        assert (row["attempts"], row["resumed_from"]) == ("2", "checkpoint.pt at sample " + log[2].split()[-1]), row
+    for r in read_csv(out / "sweep.csv"):
+        assert r["node_id"] and r["node_host"], r  # the local Ray instance's one node
 
     # 3. every cell equals an uninterrupted run of it (train.py's train() on the cell's config)
     rows = read_csv(out / "sweep.csv")
@@ -149,6 +158,22 @@ def test_bad_input_one_line_nothing_written(tmp_path, capsys, text, argv, words)
     for w in words:
         assert w in err, (w, err)
     assert not out.exists()
+
+
+def test_node_that_does_not_see_out_is_named(tmp_path):
+    """Issue 27 item 4: a probe task pinned to each node writes into --out; a node whose --out is not the driver's
+    (here the local node with its file system re-rooted by the test hook) fails the command in one line naming it."""
+    pytest.importorskip("ray")
+    out = tmp_path / "out"
+    p = run_sweep(sweep_file(tmp_path), "--out", out, env={S.cluster.TEST_ROOT: str(tmp_path / "elsewhere")})
+    _, err = p.communicate(timeout=120)
+    lines = [ln for ln in err.splitlines() if not ln.startswith(("20", "["))]  # Ray's own dated log lines aside
+    assert p.returncode == 2 and len(lines) == 1, err
+    assert lines[0].startswith(f"error: --out {out} is not shared with node "), lines
+    assert "(127.0.0.1" in lines[0] or ", the head)" in lines[0], lines
+    assert "is not " + str(out / ".probe-") in lines[0] and "every node sees at the same path" in lines[0], lines
+    assert not out.exists()
+    assert list((tmp_path / "elsewhere").rglob(".probe-*")), "the probe ran on the node"
 
 
 def test_gbtorch_sweep_is_the_front_door_to_gbtorch_sweep(tmp_path, capsys):

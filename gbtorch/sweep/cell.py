@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from .. import config as C
+from .cluster import here
 from .report import QNAMES, QS
 from .spec import REPO, _fmt, cell_config, cell_id
 
@@ -76,6 +77,16 @@ def cell_row(spec: dict, cell: dict, cell_dir: Path) -> dict:
 STOP_FILE = ".stop-requested"
 
 
+def attempts(cell_dir: Path) -> dict:
+    """From log.txt: how often the cell was started (a retry after a lost node, or a re-run after Ctrl-C, adds
+    one) and the checkpoint its last start resumed from ("" for a cell run in one go)."""
+    lines = (cell_dir / "log.txt").read_text().splitlines()
+    starts = [ln for ln in lines if ln == "start" or ln.startswith("resume from ")]
+    last = starts[-1] if starts else ""
+    return {"attempts": len(starts),
+            "resumed_from": f"checkpoint.pt at sample {last.split()[-1]}" if last.startswith("resume") else ""}
+
+
 class CellInterrupted(RuntimeError):
     """A cell stopped by the driver's Ctrl-C/SIGTERM; it resumes from its checkpoint.pt on the next run."""
 
@@ -93,6 +104,9 @@ def run_cell(config: dict, spec: dict) -> None:
     cell_dir = Path(spec["out"]) / "cells" / cid
     cell_dir.mkdir(parents=True, exist_ok=True)
     done = cell_dir / "cell.json"
+    stop_file = Path(spec["out"]) / STOP_FILE
+    if stop_file.exists() and not done.is_file():  # a retry while the driver stops: run it on the next command
+        raise CellInterrupted(f"{cid}: not started, the sweep is stopping")
     if done.is_file():  # finished in an earlier run whose Ray state was lost: do not run it again
         _log(cell_dir, "skip: finished earlier")
         tune.report(json.loads(done.read_text()))
@@ -101,13 +115,14 @@ def run_cell(config: dict, spec: dict) -> None:
     T = _train_module()
     ckpt_path = cell_dir / "checkpoint.pt"
     resume = None
+    node = here()
+    _log(cell_dir, f"node {node['node_id']} {node['node_host']}")
     if ckpt_path.is_file():
         resume = load_checkpoint(ckpt_path)
         _log(cell_dir, f"resume from checkpoint.pt at sample {int(resume['loop_state']['t'])}")
     else:
         _log(cell_dir, "start")
     slow = float(spec.get("slow") or 0)  # tests: seconds of sleep per movement, so a signal lands mid-cell
-    stop_file = Path(spec["out"]) / STOP_FILE
 
     def stop(loop):  # the driver got Ctrl-C/SIGTERM: stop after this sample, checkpoint.pt written by train()
         if loop.t % loop.params.L == 0:
@@ -126,5 +141,6 @@ def run_cell(config: dict, spec: dict) -> None:
     except (C.ConfigError, CheckpointError, ValueError) as e:  # e.g. a learner that diverges at this rate
         row = {"cell": cid, **{k: _fmt(v) if k == "preset" else v for k, v in cell.items()},
                "error": str(e).splitlines()[0]}
+    row.update(node, **attempts(cell_dir))
     _write_json(done, row)
     tune.report(row)

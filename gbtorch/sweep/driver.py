@@ -13,9 +13,11 @@ from pathlib import Path
 
 from .. import config as C
 from .cell import STOP_FILE, _train_module, _write_json, run_cell
+from .cluster import check_storage, head_lost_exit, watch_head
 from .report import format_table, write_csv, write_plots
 from .spec import REPO, cell_id
 
+RETRIES = 3  # Ray Tune restarts a cell this often (a lost node); it resumes from its own checkpoint.pt
 INSTALL = 'gbtorch sweep needs Ray Tune: pip install -e ".[sweep]"  (ray[tune]==2.60.0, tensorboard)'
 
 
@@ -121,6 +123,7 @@ def run_sweep(spec: dict, address: str | None = None, max_concurrent: int | None
         check_address(address)
     check_out(spec)
     out = Path(spec["out"])
+    existed = out.exists()
     T = _train_module()
     T.check_writable(out)
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
@@ -130,7 +133,8 @@ def run_sweep(spec: dict, address: str | None = None, max_concurrent: int | None
     import logging
 
     if address:  # a cluster: ship this repository (gbtorch, train.py, robots/, urdf/) to the workers
-        env = {"working_dir": str(REPO), "excludes": [".git", ".venv", "runs", "*.pt", "__pycache__", "*.egg-info"]}
+        env = {"working_dir": str(REPO), "excludes": [".git", ".venv", "runs", "*.pt", "__pycache__", "*.egg-info"],
+               "env_vars": {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}}
     else:  # local: the workers import this checkout's gbtorch
         pp = os.pathsep.join([str(REPO)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
         env = {"env_vars": {"PYTHONPATH": pp, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}}
@@ -143,11 +147,31 @@ def run_sweep(spec: dict, address: str | None = None, max_concurrent: int | None
         signal.signal(signal.SIGTERM, old_term)
         raise C.ConfigError(f"--address {address}: cannot connect to the Ray cluster ({str(e).splitlines()[0]})") \
             from None
+    watch = None
     try:
+        try:
+            check_storage(ray, out)
+        except C.ConfigError:
+            if not existed and out.is_dir() and not any(out.iterdir()):
+                out.rmdir()  # bad input leaves nothing behind
+            raise
+        if address:
+            watch = watch_head(address, head_lost_exit(address, out, lambda: _write_rows(spec)))
         return _fit(spec, ray, tune, max_concurrent, plots, quiet)
     finally:
+        if watch is not None:
+            watch.set()
         ray.shutdown()
         signal.signal(signal.SIGTERM, old_term)
+
+
+def _write_rows(spec) -> list:
+    """sweep.csv of the cells finished so far (their cell.json); returns every cell's row, None if unfinished."""
+    out = Path(spec["out"])
+    files = [out / "cells" / cell_id(c) / "cell.json" for c in spec["cells"]]
+    rows = [json.loads(f.read_text()) if f.is_file() else None for f in files]
+    write_csv(out / "sweep.csv", [r for r in rows if r is not None], spec)
+    return rows
 
 
 def _fit(spec, ray, tune, max_concurrent, plots, quiet) -> int:
@@ -172,7 +196,7 @@ def _fit(spec, ray, tune, max_concurrent, plots, quiet) -> int:
             tune_config=tune.TuneConfig(max_concurrent_trials=conc, trial_dirname_creator=_dirname, reuse_actors=True),
             run_config=tune.RunConfig(name="ray", storage_path=str(out), verbose=0,
                                       callbacks=[] if quiet else [progress],
-                                      failure_config=tune.FailureConfig(max_failures=0)))
+                                      failure_config=tune.FailureConfig(max_failures=RETRIES)))
     stop_file = out / STOP_FILE
     stop_file.unlink(missing_ok=True)
     got = []
@@ -201,10 +225,8 @@ def _fit(spec, ray, tune, max_concurrent, plots, quiet) -> int:
         for s, h in old.items():
             signal.signal(s, h)
         stop_file.unlink(missing_ok=True)
-    rows = [json.loads((out / "cells" / i / "cell.json").read_text()) if (out / "cells" / i / "cell.json").is_file()
-            else None for i in ids]
+    rows = _write_rows(spec)
     finished = [r for r in rows if r is not None]
-    write_csv(out / "sweep.csv", finished, spec)
     missing = [i for i, r in zip(ids, rows) if r is None]
     if missing and not got and results is not None:  # not our signal: cells that raised (a bug, a lost worker)
         for r in results:

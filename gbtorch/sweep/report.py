@@ -10,6 +10,8 @@ from .spec import _fmt
 
 QS = (0.1, 0.25, 0.5, 0.75, 0.9)
 QNAMES = ("q10", "q25", "median", "q75", "q90")
+# how the cell ran, not what it computed: where, how often it was started, the checkpoint it resumed from
+RUN_COLS = ("node_id", "node_host", "attempts", "resumed_from")
 
 
 def columns(spec: dict) -> list:
@@ -17,7 +19,7 @@ def columns(spec: dict) -> list:
             "dx0_median"]
     cols += [f"dx{r}_{q}" for r in spec["at"] for q in QNAMES]
     return cols + ["dx_final_median", "dx_final_mean", "home_final_median", "units_final_median", "seconds",
-                   "samples_per_s", "error"]
+                   "samples_per_s", "error", *RUN_COLS]
 
 
 def write_csv(path: Path, rows: list, spec: dict) -> None:
