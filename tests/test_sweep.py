@@ -254,8 +254,8 @@ def test_cell_row_speeds_and_quantiles(tmp_path):
 
 
 def test_failing_cell_is_reported_not_called_an_interruption(tmp_path):
-    """A cell that raises (here the LLM outgrows max_units) fails the sweep with exit 1, naming the error; the other
-    cell is in sweep.csv."""
+    """A cell that raises (here the LLM outgrows max_units) fails the sweep with exit 1, naming the error, and is
+    started once; the other cell is in sweep.csv."""
     pytest.importorskip("ray")
     text = SWEEP.replace('preset = ["planar2", "planar5"]\n', "").replace("babbling.lr = [0.1, 0.5]",
                                                                           "learner.max_units = [1, 64]")
@@ -267,6 +267,9 @@ def test_failing_cell_is_reported_not_called_an_interruption(tmp_path):
     assert "error: a cell failed: " in err and "max_units=1" in err, err
     assert "1/2 cells failed" in err and "interrupted" not in err, err
     assert [r["cell"] for r in read_csv(out / "sweep.csv")] == ["learner.capacity=1,learner.max_units=64,seed=0"]
+    # Ray Tune's retries (FailureConfig, for a lost node) do not run a cell that raised again in this command
+    bad = out / "cells" / "learner.capacity=1,learner.max_units=1,seed=0"
+    assert log_lines(bad / "log.txt") == ["start"] and "max_units=1" in (bad / "failed.txt").read_text()
 
 
 def test_sweep_figures_written_with_unreached_cells(tmp_path):

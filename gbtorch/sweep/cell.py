@@ -87,6 +87,13 @@ def attempts(cell_dir: Path) -> dict:
             "resumed_from": f"checkpoint.pt at sample {last.split()[-1]}" if last.startswith("resume") else ""}
 
 
+FAILED = "failed.txt"  # a cell's error in this command; the driver removes it when a command starts
+
+
+class CellFailed(RuntimeError):
+    """A cell that raised earlier in this command: its Ray Tune retry (meant for a lost node) fails at once."""
+
+
 class CellInterrupted(RuntimeError):
     """A cell stopped by the driver's Ctrl-C/SIGTERM; it resumes from its checkpoint.pt on the next run."""
 
@@ -107,6 +114,9 @@ def run_cell(config: dict, spec: dict) -> None:
     stop_file = Path(spec["out"]) / STOP_FILE
     if stop_file.exists() and not done.is_file():  # a retry while the driver stops: run it on the next command
         raise CellInterrupted(f"{cid}: not started, the sweep is stopping")
+    failed = cell_dir / FAILED
+    if failed.is_file():  # this command's earlier start raised (a bug, not a lost node): Tune's retry fails at once
+        raise CellFailed(failed.read_text().strip())
     if done.is_file():  # finished in an earlier run whose Ray state was lost: do not run it again
         _log(cell_dir, "skip: finished earlier")
         tune.report(json.loads(done.read_text()))
@@ -141,6 +151,11 @@ def run_cell(config: dict, spec: dict) -> None:
     except (C.ConfigError, CheckpointError, ValueError) as e:  # e.g. a learner that diverges at this rate
         row = {"cell": cid, **{k: _fmt(v) if k == "preset" else v for k, v in cell.items()},
                "error": str(e).splitlines()[0]}
+    except CellInterrupted:
+        raise
+    except Exception as e:
+        failed.write_text(f"{type(e).__name__}: {e}\n")
+        raise
     row.update(node, **attempts(cell_dir))
     _write_json(done, row)
     tune.report(row)

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from .. import config as C
-from .cell import STOP_FILE, _train_module, _write_json, run_cell
+from .cell import FAILED, STOP_FILE, _train_module, _write_json, run_cell
 from .cluster import check_storage, head_lost_exit, watch_head
 from .report import format_table, write_csv, write_plots
 from .spec import REPO, cell_id
@@ -180,6 +180,8 @@ def _fit(spec, ray, tune, max_concurrent, plots, quiet) -> int:
     cells = spec["cells"]
     ids = [cell_id(c) for c in cells]
     done0 = sum((out / "cells" / i / "cell.json").is_file() for i in ids)
+    for i in ids:  # a new command retries the cells that failed in the last one
+        (out / "cells" / i / FAILED).unlink(missing_ok=True)
     conc = max_concurrent or spec.get("max_concurrent") or int(ray.cluster_resources().get("CPU", 1))
     trainable = tune.with_resources(tune.with_parameters(run_cell, spec=spec), {"cpu": 1})
     exp = out / "ray"
