@@ -18,6 +18,7 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 
 import torch
 
@@ -27,6 +28,7 @@ from .errors import ConfigError, guarded
 from .evaluate import measures, quantiles
 from .flags import join_negative_values, parse_auto_goals, parse_goal_spec
 from .outputs import check_writable, write_plots
+from .plants.pose import layout_of
 from .spec.goals import build_goals
 from .spec.plants import coords_of
 
@@ -52,6 +54,9 @@ def _goals(given, run) -> tuple[torch.Tensor, str]:
     elif parse_auto_goals(given) is not None:   # the auto grid around the home effector (held out if SIZE differs)
         g = build_goals({"auto": parse_auto_goals(given)}, plant.outcome_dim, coords, dtype, plant=plant)
         return g.to(plant.home.device), given
+    elif layout_of(plant) is not None and Path(given).is_file():   # pose goals: the file states its orientation
+        g = build_goals({"file": given}, plant.outcome_dim, coords, dtype, layout=layout_of(plant))
+        g, source = g.to(plant.home.device), given
     else:
         g, source = parse_goal_spec(given, dtype).to(plant.home.device), given
     if g.dim() != 2 or g.shape[1] != plant.outcome_dim:
@@ -88,6 +93,9 @@ def _measured(head: dict, plant, learner, g, source, feedback, alpha, steps, fee
         "dx": {**_stats(dx), "per_trial": dx.tolist()},
         "errors": _stats(err),
         "home": {**_stats(home), "per_trial": home.tolist()},
+        **({"position": {**_stats(m["pos_errors"]), "dx": _stats(m["pos"])},        # pose plants: metres
+            "angle_deg": {**_stats(m["ang_errors"]), "dx": _stats(m["ang"])}}      # and degrees (issue 25)
+           if "pos" in m else {}),
         "per_goal": [{"goal": gk, "median": float(e.median()), "mean": float(e.mean()), "max": float(e.max())}
                      for gk, e in zip(g.tolist(), err.T.cpu())],
     }
@@ -140,6 +148,13 @@ def format_table(res: dict, max_goals: int = 25) -> str:
         lines.append(row(f"D^X, feedback ({fb['steps']} steps)", fb["dx"]))
         lines.append(row("error, feedback", fb["errors"]))
         lines.append(F.describe(fb))
+    if "position" in res:            # pose plants: position [mm] and geodesic angle [deg]
+        lines.append(row("position, per-trial mean", res["position"]["dx"]))
+        lines.append(row("position, trials x goals", res["position"]))
+        lines.append(f"{'[deg]':<28}" + "".join(f"{res['angle_deg']['dx'][k]:9.3f}" for k in
+                                              ("mean", "median", "q10", "q25", "q75", "q90", "max")) + "  angle, per-trial mean")
+        lines.append(f"{'':<28}" + "".join(f"{res['angle_deg'][k]:9.3f}" for k in
+                                           ("mean", "median", "q10", "q25", "q75", "q90", "max")) + "  angle, trials x goals")
     h = res["home"]
     lines += [(f"{'D^home over trials [q unit]':<28}{h['mean']:9.4f}{h['median']:9.4f}{h['q10']:9.4f}{h['q25']:9.4f}"
                f"{h['q75']:9.4f}{h['q90']:9.4f}{h['max']:9.4f}"), ""]

@@ -7,6 +7,7 @@ import math
 import torch
 
 from .feedback import failure_correlation, feedback_reach, feedforward_reach, pearson, repeatability  # noqa: F401
+from .plants.pose import layout_of, pose_errors
 
 
 @torch.no_grad()
@@ -24,11 +25,19 @@ def _reach(plant, learner, goals):
 def measures(plant, learner, goals: torch.Tensor) -> dict[str, torch.Tensor]:
     """The one D^X: per trial and goal the error ||f(c(g(x*_k))) - x*_k|| of the executed reach ("errors",
     (B, K), inf where not finite), D^X (5.14) its mean over goals ("dx", (B,)), and D^home (6.12) of the
-    command g(x*) ("home", (B,)); no perturbation."""
+    command g(x*) ("home", (B,)); no perturbation. For a pose plant also the position error in metres and
+    the geodesic orientation error in degrees per goal ("pos_errors", "ang_errors", (B, K)) and their means
+    over goals ("pos", "ang", (B,))."""
     q_cmd, _, x = _reach(plant, learner, goals)
     err = (x - goals).norm(dim=-1)
     err = torch.where(torch.isfinite(err), err, torch.full_like(err, math.inf))
-    return {"errors": err, "dx": err.mean(-1), "home": (q_cmd - plant.home).norm(dim=-1).mean(-1)}
+    out = {"errors": err, "dx": err.mean(-1), "home": (q_cmd - plant.home).norm(dim=-1).mean(-1)}
+    layout = layout_of(plant)
+    if layout is not None:     # pose outcomes (issue 25): the user's units beside the combined error
+        pos, ang = pose_errors(layout, x, goals.expand_as(x))
+        inf = lambda v: torch.where(torch.isfinite(v), v, torch.full_like(v, math.inf))
+        out.update(pos_errors=inf(pos), ang_errors=inf(ang), pos=inf(pos).mean(-1), ang=inf(ang).mean(-1))
+    return out
 
 
 def goal_errors(plant, learner, goals: torch.Tensor) -> torch.Tensor:

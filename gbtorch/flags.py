@@ -79,8 +79,14 @@ def parse_goal_spec(spec: str, dtype=torch.float32) -> torch.Tensor:
 
 def goals_section(spec: str) -> dict:
     """--goals as a [goals] table: {"auto": True | SIZE} or {"points": [...]} (a grid or a file)."""
+    from .spec.goals import file_orientation
+
     auto = parse_auto_goals(spec)
-    return {"auto": auto} if auto is not None else {"points": parse_goal_spec(spec, torch.float64).tolist()}
+    if auto is not None:
+        return {"auto": auto}
+    sec = {"points": parse_goal_spec(spec, torch.float64).tolist()}
+    orientation = file_orientation(spec) if Path(spec).is_file() else None     # pose goals (issue 25)
+    return {**sec, "orientation": orientation} if orientation else sec
 
 
 def check_counts(args, counts) -> None:

@@ -3,6 +3,8 @@
 Tags, all at global step = movements r:
   dx/median, dx/q10, dx/q25, dx/q75, dx/q90, dx/mean   D^X (5.14) over trials [m]
   home/median                                          D^home over trials (joint space, rad)
+  pos/median, pos/q10, pos/q90                         pose runs: position error over trials [m]
+  angle_deg/median, angle_deg/q10, angle_deg/q90       pose runs: geodesic orientation error [deg]
   units/median                                         LLM units per trial (learners with a `count` buffer)
   speed/samples_per_s                                  trial-samples per second since the last evaluation
 
@@ -40,6 +42,10 @@ class CurveLogger:
         for tag, i in (("dx/mean", 1), ("dx/median", 2), ("dx/q10", 3), ("dx/q25", 4), ("dx/q75", 5),
                        ("dx/q90", 6), ("home/median", 7)):
             w.add_scalar(tag, float(row[i]), r)
+        if len(row) > 8:               # pose runs (issue 25): position [m] and angle [deg], train.POSE_HEADER
+            for tag, i in (("pos/median", 8), ("pos/q10", 9), ("pos/q90", 10), ("angle_deg/median", 11),
+                           ("angle_deg/q10", 12), ("angle_deg/q90", 13)):
+                w.add_scalar(tag, float(row[i]), r)
         count = dict(learner.named_buffers()).get("count") if learner is not None else None
         if count is not None:
             w.add_scalar("units/median", float(count.float().median()), r)

@@ -27,6 +27,8 @@ from .plants.base import PlantStopped
 from .spec.build import build
 
 METRICS_HEADER = ["movement", "dx_mean", "dx_median", "dx_q10", "dx_q25", "dx_q75", "dx_q90", "home_median"]
+# pose plants (issue 25) add, over trials of each trial's mean over goals: position error [m], angle [deg]
+POSE_HEADER = ["pos_median", "pos_q10", "pos_q90", "angle_deg_median", "angle_deg_q10", "angle_deg_q90"]
 
 
 class History:
@@ -50,6 +52,9 @@ class History:
         q = quantiles(m["dx"])
         self.rows.append([run.loop.movements, float(m["dx"].mean()), q[2], q[0], q[1], q[3], q[4],
                           float(m["home"].median())])
+        if "pos" in m:
+            p, a = quantiles(m["pos"], (0.5, 0.1, 0.9)), quantiles(m["ang"], (0.5, 0.1, 0.9))
+            self.rows[-1] += [*p, *a]
         self.curve.append(m["dx"].cpu())
         return self.rows[-1]
 
@@ -142,7 +147,7 @@ class Training:
         summary = self.summary(final, bool(stopped))
         with open(self.out / "metrics.csv", "w", newline="") as f:
             w = csv.writer(f)
-            w.writerow(METRICS_HEADER)
+            w.writerow(METRICS_HEADER + (POSE_HEADER if len(final.rows[0]) > len(METRICS_HEADER) else []))
             w.writerows(final.rows)
         (self.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         if hard:
@@ -165,7 +170,19 @@ class Training:
             "S50": bootstrap_speed(final.marks, dx, 0.5), "S90": bootstrap_speed(final.marks, dx, 0.9),
             "skipped_samples": loop.skipped, "interrupted": interrupted,
             "seconds": round(final.seconds + time.time() - self.progress.t0, 2),
+            **self.pose_summary(rows[-1]),
         }
+
+    def pose_summary(self, row: list) -> dict:
+        """A pose run's final position [m] and angle [deg] medians over trials, and the outcome directions its
+        effector cannot reach (pose.pose_deficit), if any; {} for position-only runs."""
+        from .plants.pose import layout_of, pose_deficit
+
+        plant = self.run.plant.unwrapped
+        if layout_of(plant) is None:
+            return {}
+        return {"pos_final_median": row[8], "pos_final_q90": row[10], "angle_deg_final_median": row[11],
+                "angle_deg_final_q90": row[13], "pose_unreachable": pose_deficit(plant, plant.coords)}
 
     def plots(self, final: History) -> None:
         """The end-of-run figures; a plotting failure is a warning, never a lost run."""

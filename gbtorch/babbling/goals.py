@@ -168,31 +168,59 @@ AUTO_POINTS = {1: 9, 2: 5, 3: 4}     # auto goals per axis: 9, 5x5 or 4x4x4 (the
 AUTO_FRACTION = 0.35                 # auto goal box edge as a fraction of the reach (UR5 preset: 0.30 m of 0.85 m)
 
 
-def chain_reach(plant, samples: int = 4096, seed: int = 0) -> float:
-    """The chain's reach: half the largest extent of a sampled workspace (about the arm's length)."""
+def chain_reach(plant, samples: int = 4096, seed: int = 0, positions: int | None = None) -> float:
+    """The chain's reach: half the largest extent of a sampled workspace (about the arm's length); of the
+    first `positions` outcome coordinates only where given (a pose outcome's position part)."""
     _, x = sample_workspace(plant, samples, seed)
+    x = x if positions is None else x[:, :positions]
     return float((x.max(0).values - x.min(0).values).max()) / 2
 
 
+AUTO_POSE_POINTS = 3                 # pose auto goals: 3 per position axis (3x3x3) ...
+AUTO_POSE_ANGLE = math.radians(30)   # ... times home and +-30 deg about each reference axis (x 7: 189 goals)
+
+
+def pose_goal_grid(layout, centre, size: float, angle: float, points: int = AUTO_POSE_POINTS, dtype=None):
+    """Pose goals: positions `points` per axis in a cube of edge `size` around centre's position, times the
+    orientations centre, and centre turned by +-angle about each reference axis (pose.orientation_grid);
+    position-major. 3D: 27 x 7 = 189 goals; planar (x, y, theta): 9 x 3 = 27."""
+    from ..plants.pose import orientation_grid
+
+    centre = torch.as_tensor(centre, dtype=torch.float64)
+    pos = box_goals(centre[:layout.npos].tolist(), size, points, dtype=torch.float64)
+    rot = orientation_grid(layout, centre[layout.npos:], angle)
+    goals = torch.cat((pos.repeat_interleave(rot.shape[0], 0), rot.repeat(pos.shape[0], 1)), 1)
+    return goals if dtype is None else goals.to(dtype)
+
+
 def auto_goals(plant, size: float | None = None, points: int | None = None, reach_tolerance: float = 0.005,
-               shrink: float = 0.8, tries: int = 8, dtype=None) -> torch.Tensor:
+               shrink: float = 0.8, tries: int = 8, dtype=None, angle: float | None = None) -> torch.Tensor:
     """A grid of reachable goals around the home effector f(q_home): a cube of edge `size` (default
     AUTO_FRACTION of the chain's reach), `points` per axis (AUTO_POINTS), shrunk by `shrink` until every
-    goal passes the reachability check (reach_errors); GoalSetError if none of `tries` sizes does."""
-    n = plant.outcome_dim
-    size = AUTO_FRACTION * chain_reach(plant) if size is None else float(size)
+    goal passes the reachability check (reach_errors); GoalSetError if none of `tries` sizes does.
+    A pose plant (coords "xyz+rot", "xy+theta") gets pose_goal_grid, its cube and `angle` (radians, default
+    AUTO_POSE_ANGLE) shrunk together."""
+    from ..plants.pose import layout_of
+
+    n, layout = plant.outcome_dim, layout_of(plant)
+    size = AUTO_FRACTION * chain_reach(plant, positions=layout.npos if layout else None) if size is None else float(size)
     if not (math.isfinite(size) and size > 0):
         raise GoalSetError(f"auto goals: the box size must be a positive number of metres, got {size}")
-    points = int(points or AUTO_POINTS.get(n, 3))
+    points = int(points or (AUTO_POSE_POINTS if layout else AUTO_POINTS.get(n, 3)))
+    angle = AUTO_POSE_ANGLE if angle is None else float(angle)
     centre = plant.home_outcome().tolist()
     worst = math.nan
     for _ in range(tries):
-        goals = box_goals(centre, size, points, dtype=plant.home.dtype).to(plant.home.device)
+        if layout is None:
+            goals = box_goals(centre, size, points, dtype=plant.home.dtype).to(plant.home.device)
+        else:
+            goals = pose_goal_grid(layout, centre, size, angle, points, dtype=plant.home.dtype).to(plant.home.device)
         err = reach_errors(plant, goals, reach_tolerance=reach_tolerance)
         worst = float(err.max())
         if worst <= reach_tolerance:
             return goals if dtype is None else goals.to(dtype)
         size *= shrink
+        angle *= shrink
     raise GoalSetError(f"auto goals: no box around the home effector {[round(v, 4) for v in centre]} is reachable "
                        f"(down to {size / shrink:.3f} m, worst goal {worst:.3f} m away); choose another home "
                        "(--home) or give goals")

@@ -76,11 +76,12 @@ def joint_groups(chain, sources):
     return groups, pre
 
 
-def group_constants(groups, end: np.ndarray, rows):
+def group_constants(groups, end: np.ndarray, rows, keep_rotation: bool = False):
     """Linear form of every group's transform in its features f = (cos phi_j, sin phi_j[, phi_j]) (j over the
     group's joints, padded to Jmax): T_g = const_g + sum_f coef_g[:, f] f (flattened 4x4, entries `rows`).
     The last group carries the effector point as its translation and zero rotation, so the product of all
-    groups has the effector position as its translation column. Returns const (G, R), coef (G, R, F)."""
+    groups has the effector position as its translation column (with keep_rotation, the last group keeps its
+    rotation too, for a pose: fused_constants(pose=True)). Returns const (G, R), coef (G, R, F)."""
     jmax = max(len(g["joints"]) for g in groups)
     prismatic = any(g["prismatic"] for g in groups)
     F = (3 if prismatic else 2) * jmax
@@ -90,7 +91,7 @@ def group_constants(groups, end: np.ndarray, rows):
     e_pt = end[:3, 3]
     for gi, g in enumerate(groups):
         Rp, tp, a = g["pre"][:3, :3], g["pre"][:3, 3], g["axis"]
-        is_last = gi == G - 1
+        is_last = gi == G - 1 and not keep_rotation
         const[gi, 3, 3] = 1.0
         const[gi, :3, 3] = tp
         nj = len(g["joints"])
@@ -154,16 +155,22 @@ class FusedLayout:
     has_offset: bool
     has_const: bool
     coord_idx: tuple        # observed coordinates, indices into xyz
+    pose: bool = False      # constants of the whole effector frame (fused_pose), not only its position
 
 
-def fused_constants(groups, end, m: int, centre, half, coord_idx, dtype):
+def fused_constants(groups, end, m: int, centre, half, coord_idx, dtype, pose: bool = False):
     """Constants of the fused FK for m actions: the padded joint-value map (actions -> theta + alpha per group
     slot, normalisation q = centre + half a folded in), the group constants (group_constants) and the map to
-    the branch's joint values. Returns ({buffer name: tensor}, FusedLayout)."""
+    the branch's joint values. Returns ({buffer name: tensor}, FusedLayout). With `pose`, the effector's whole
+    frame: every group keeps its rotation and `end` is one more, constant group (fused_pose)."""
     G = len(groups)
     nj = sum(len(g["joints"]) for g in groups)
-    rows = [4 * c + 3 for c in coord_idx] if G == 1 else list(range(16))
-    const, coef, jmax, prismatic = group_constants(groups, end, rows)
+    rows = [4 * c + 3 for c in coord_idx] if G == 1 and not pose else list(range(16))
+    const, coef, jmax, prismatic = group_constants(groups, np.eye(4) if pose else end, rows, keep_rotation=pose)
+    if pose:
+        const = np.concatenate((const, np.asarray(end, dtype=float).reshape(1, 16)))
+        coef = np.concatenate((coef, np.zeros((1, *coef.shape[1:]))))
+        G += 1
     gp = 1 << max(0, (G - 1).bit_length()) if G > 1 else 1      # tree_product wants a power of two
     if gp > G:                                                   # identity groups after the last
         const = np.concatenate((const, np.tile(np.eye(4).reshape(1, 16), (gp - G, 1))))
@@ -196,7 +203,7 @@ def fused_constants(groups, end, m: int, centre, half, coord_idx, dtype):
     if gp > 1 and jmax == 1:                                     # one tensor per feature, (12, G, 1) each
         for f, c in enumerate(tensors["_fk_coef"].unbind(2)):
             tensors[f"_fk_coef{f}"] = c.contiguous()
-    layout = FusedLayout(gp, jmax, prismatic, theta_is_q, bool(offset.any()), bool(const.any()), tuple(coord_idx))
+    layout = FusedLayout(gp, jmax, prismatic, theta_is_q, bool(offset.any()), bool(const.any()), tuple(coord_idx), pose)
     return tensors, layout
 
 
@@ -216,6 +223,14 @@ def fused_forward(q: torch.Tensor, c, L: FusedLayout) -> torch.Tensor:
         if L.has_const:
             t = t + c["_fk_const"]
         return t if len(batch) == 1 else t.reshape(*batch, n)
+    t = group_rows(q, c, L)
+    p = affine_tree_position(t.view(3, 4, L.groups, -1))                           # (3, N)
+    p = p if L.coord_idx == (0, 1, 2) else p[list(L.coord_idx)]
+    return p.t().contiguous().reshape(*batch, n)
+
+
+def group_rows(q: torch.Tensor, c, L: FusedLayout) -> torch.Tensor:
+    """The affine top rows of every group's transform for actions q (N, m), components first: (12, G, N)."""
     th = torch.mm(c["_fk_sel"], q.t())
     if L.has_offset:
         th = th + c["_fk_offset"]                                                  # (G Jmax, N)
@@ -228,9 +243,22 @@ def fused_forward(q: torch.Tensor, c, L: FusedLayout) -> torch.Tensor:
         phi = th.reshape(L.groups, L.jmax, -1).cumsum(1)
         feats = (phi.cos(), phi.sin(), phi) if L.prismatic else (phi.cos(), phi.sin())
         t = (torch.cat(feats, 1) * c["_fk_coef"]).sum(2) + c["_fk_const"]
-    p = affine_tree_position(t.view(3, 4, L.groups, -1))                           # (3, N)
-    p = p if L.coord_idx == (0, 1, 2) else p[list(L.coord_idx)]
-    return p.t().contiguous().reshape(*batch, n)
+    return t
+
+
+def fused_pose(q: torch.Tensor, c, L: FusedLayout) -> tuple[torch.Tensor, torch.Tensor]:
+    """The effector frame for actions (..., m) from pose constants (fused_constants(pose=True)): rotation
+    (..., 3, 3) and position (..., 3), by the affine tree product of all groups' top rows (elementwise, so
+    trial b's bits do not depend on the batch)."""
+    batch = q.shape[:-1]
+    t = group_rows(q.reshape(-1, q.shape[-1]), c, L).view(3, 4, L.groups, -1)
+    while t.shape[2] > 1:
+        a, b = t.view(3, 4, t.shape[2] // 2, 2, -1).unbind(3)
+        u = (a[:, :3, None] * b[None]).sum(1)
+        u.select(1, 3).add_(a.select(1, 3))
+        t = u
+    f = t[:, :, 0].permute(2, 0, 1)                                                 # (N, 3, 4)
+    return f[..., :3].reshape(*batch, 3, 3), f[..., 3].reshape(*batch, 3)
 
 
 FIXED, REVOLUTE, PRISMATIC = 0, 1, 2

@@ -100,6 +100,9 @@ class MujocoPlant(UrdfPlant):
                  kp=500.0, kv=50.0, armature=0.0, settle: float = 0.3, gravity: bool = True, action: str = "setpoint",
                  floor: bool = False, collisions: bool = False, timestep: float = 0.002, threads: int | None = None,
                  backend: str = "fused", normalize: bool = False, dtype=torch.float32):
+        if "+" in coords:
+            raise ValueError(f"coords {coords!r}: pose outcomes (issue 25) are not measured by the MuJoCo plant yet; "
+                             "use type = 'urdf' or position coords")
         super().__init__(urdf, ee_link, coords, joints, home, lower, upper, backend, normalize, dtype)
         mj = import_mujoco()
         if action not in ACTIONS:

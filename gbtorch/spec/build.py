@@ -12,6 +12,7 @@ import torch
 from .. import config as C
 from ..babbling import online
 from ..errors import ConfigError
+from ..plants.pose import layout_of
 from .goals import build_goals
 from .learners import build_model, join, record, split, task_for
 from .plants import build_plant, coords_of, section_of
@@ -64,7 +65,7 @@ def build(cfg: dict, device=None, *, state: dict | None = None, plant=None) -> R
         if state is not None and state["plant"] is not None:       # a format-1 checkpoint has none
             load_state(plant, state["plant"], "plant")
     goals = build_goals(gcfg, plant.outcome_dim, coords_of(section_of(plant), plant), dtype,
-                        plant=plant if state is None else None)
+                        plant=plant if state is None else None, layout=layout_of(plant))
     coords = C.loop_coords(cfg)
     model = build_model(cfg.get("learner", {}), task_for(plant, run["trials"], coords), dtype)
     if state is not None:

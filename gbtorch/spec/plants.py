@@ -74,14 +74,20 @@ class Planar(PlantType):
         return f"planar arm, {sec.get('dof')} DOF ({sec.get('coords', 'xy')})"
 
 
+def _pose_keys(sec: dict) -> dict:
+    """rot_scale and reference of pose coords (issue 25), where the section gives them."""
+    return {k: sec[k] for k in ("rot_scale", "reference") if k in sec}
+
+
 class Urdf(PlantType):
     """type = "urdf": a URDF chain (UrdfPlant) from a file (urdf), a shipped robot's short name (robot,
     gbtorch.plants.robots) or embedded text (urdf_text, with urdf as its name); sha256 pins the file."""
 
     name = described_as = "urdf"
     keys: ClassVar[dict] = {"type": str, "urdf": str, "robot": str, "urdf_text": str, "sha256": str, "ee": str, "coords": str,
-            "joints": list, "home": HOME, "lower": list, "upper": list, "backend": str, "actions": str}
-    identity = ("coords", "sha256", "ee", "joints")
+            "joints": list, "home": HOME, "lower": list, "upper": list, "backend": str, "actions": str,
+            "rot_scale": NUM, "reference": list}
+    identity = ("coords", "sha256", "ee", "joints", "rot_scale", "reference")
     chain = True
 
     def build(self, sec, dtype, cls=None, **extra):
@@ -99,7 +105,7 @@ class Urdf(PlantType):
         plant = (cls or UrdfPlant)(sec.get("urdf_text") or sec.get("urdf") or sec["robot"], sec["ee"],
                                    coords=sec.get("coords", "xyz"), joints=sec.get("joints"),
                                    backend=sec.get("backend", "fused"), normalize=actions == "normalized", dtype=dtype,
-                                   **_limits(sec), **extra)
+                                   **_limits(sec), **_pose_keys(sec), **extra)
         if "urdf_text" in sec:
             plant.source = sec.get("urdf") or "<string>"
         elif sec.get("sha256", plant.text_hash) != plant.text_hash:
@@ -259,6 +265,8 @@ def build_plant(sec: dict, dtype=torch.float32, goals=None, warn: bool = True):
     """[plant] -> Plant. plant.home may be a list or "auto" / "mid" / "zero" (auto aims at `goals`, a [goals]
     table or a (K, n) tensor, when given); warns when a home joint is on or within 2% of a limit, and when
     a chain's home is (nearly) singular."""
+    from ..plants.pose import layout_of as pose_layout_of
+    from ..plants.pose import warn_pose_deficit
     from ..plants.posture import warn_near_limits, warn_singular
 
     kind = plant_type(sec)
@@ -267,8 +275,8 @@ def build_plant(sec: dict, dtype=torch.float32, goals=None, warn: bool = True):
     plant = build_section(sec, dtype)
     if warn:
         warn_near_limits(plant)
-        if kind.chain:
-            warn_singular(plant)
+        if kind.chain and not (pose_layout_of(plant) and warn_pose_deficit(plant, coords_of(sec, plant))):
+            warn_singular(plant)      # a pose plant that misses a direction has said which (warn_pose_deficit)
     return plant
 
 
@@ -285,7 +293,7 @@ def _chosen_home(kind: PlantType, sec: dict, goals) -> list:
     if isinstance(goals, dict):          # a [goals] table: aim at its points unless they are auto goals
         try:
             goals = None if "auto" in goals else build_goals(goals, probe.outcome_dim, coords_of(sec, probe),
-                                                             torch.float64)
+                                                             torch.float64, layout=getattr(probe, "pose_layout", None))
         except ConfigError:
             goals = None                 # build_goals reports it again, after the plant is built
     if goals is not None:
