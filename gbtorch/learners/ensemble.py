@@ -15,6 +15,15 @@ rate leaves Adam's noise floor (planar 5 DOF, 10 trials: median D^X 11.7 mm afte
 constant 3e-3, 8.0 mm with lr_decay 5000, 5.0 mm after 3000). The loop's eta does not apply here: the
 optimizer's own rate does. Replay memory: replay * (n + m + 1) * 4 bytes per trial in float32 (planar 5 DOF:
 64 kB, 20 DOF: 184 kB at the default 2000).
+
+Issue 29, both off by default (the constructor's behaviour is the old one, so old checkpoints resume as they were):
+- `late_batch`, `late_after`: the minibatch is `batch` for a trial's first `late_after` samples (bootstrapping),
+  `late_batch` after; the schedule is a function of the sample count, the same for every trial, so it is state
+  by construction (`seen`) and nothing passes between trials.
+- `average`: Polyak averaging. The model that acts and is evaluated (forward, `_stacked`, exports) is an
+  exponential moving average of the trained parameters, a <- a + (1 - d_t) (p - a) after every learn with
+  d_t = min(average, (1 + t) / (10 + t)) (short memory while bootstrapping); the optimizer trains the raw
+  parameters p (`_raw`). The averages are buffers a0, a1, ..., so checkpoints carry them.
 """
 from __future__ import annotations
 
@@ -80,8 +89,12 @@ class Ensemble(Learner):
     def __init__(self, net, trials: int, in_dim: int, out_dim: int, home=None, x_home=None,
                  input_scale: float = 0.25, lr: float = 3e-3, lr_decay: float | None = 5000.0, replay: int = 2000,
                  batch: int = 64, seed: int = 0, steps: int = 1, output_scale: float = 1.0, weight_decay: float = 0.0,
+                 late_batch: int | None = None, late_after: int = 0, average: float | None = None,
                  dtype=torch.float32):
         super().__init__(trials, in_dim, out_dim)
+        if not ((late_batch is None or late_batch >= 1) and late_after >= 0 and (average is None or 0 < average < 1)):
+            raise ValueError(f"Ensemble needs late_batch >= 1, late_after >= 0 and 0 < average < 1; got {late_batch}, "
+                             f"{late_after}, {average}")
         if not (input_scale > 0 and lr > 0 and replay >= 1 and batch >= 1 and steps >= 1 and output_scale > 0
                 and weight_decay >= 0):
             raise ValueError(f"Ensemble needs input_scale > 0, lr > 0, replay >= 1, batch >= 1, steps >= 1, "
@@ -121,8 +134,14 @@ class Ensemble(Learner):
         self.register_buffer("rq", torch.zeros(B, self.replay, self.out_dim, dtype=dtype))
         self.register_buffer("rw", torch.zeros(B, self.replay, dtype=dtype))
         self.register_buffer("seen", torch.zeros((), dtype=torch.long))
+        self.late_batch, self.late_after = None if late_batch is None else int(late_batch), int(late_after)
+        self.average = None if average is None else float(average)
+        if self.average is not None:          # the acting model: starts equal to the trained one
+            for i in range(len(self._names)):
+                self.register_buffer(f"a{i}", getattr(self, f"p{i}").detach().clone())
+        object.__setattr__(self, "_train_view", False)
         object.__setattr__(self, "_opt", torch.optim.Adam(list(self.parameters()), lr=float(lr),
-                                                          weight_decay=float(weight_decay)))
+                                                          weight_decay=float(weight_decay), **self._adam_options()))
         object.__setattr__(self, "_rng", TrialRNG(self.seed, B, dtype=dtype))
 
     def _check_shape(self, net, dtype):
@@ -143,23 +162,56 @@ class Ensemble(Learner):
             cfg["net"] = path
         return cfg
 
-    def _stacked(self):
+    def _adam_options(self) -> dict:
+        return {}
+
+    def _raw(self):
+        """The trained parameters (and buffers) by the network's names."""
         return ({k: getattr(self, f"p{i}") for i, k in enumerate(self._names)},
                 {k: getattr(self, f"b{i}") for i, k in enumerate(self._bnames)})
+
+    def _stacked(self):
+        """The parameters of the model that acts: the averages with `average`, else the trained ones."""
+        params, buffers = self._raw()
+        if self.average is None or self._train_view:
+            return params, buffers
+        return {k: getattr(self, f"a{i}") for i, k in enumerate(self._names)}, buffers
+
+    def _update_average(self, t: int) -> None:
+        if self.average is not None:
+            d = min(self.average, (1.0 + t) / (10.0 + t))
+            with torch.no_grad():
+                torch._foreach_lerp_([getattr(self, f"a{i}") for i in range(len(self._names))],
+                                     [getattr(self, f"p{i}") for i in range(len(self._names))], 1.0 - d)
+
+    def batch_at(self, t: int) -> int:
+        """The minibatch of the step after sample t (0-based): `batch`, then `late_batch` from `late_after` on."""
+        return self.batch if self.late_batch is None or t < self.late_after else self.late_batch
+
+    def gradient_step(self, x, q, w, lr) -> None:
+        """Learner.gradient_step on the trained parameters, then the average follows (with `average`)."""
+        object.__setattr__(self, "_train_view", True)
+        try:
+            super().gradient_step(x, q, w, lr)
+        finally:
+            object.__setattr__(self, "_train_view", False)
+        self._update_average(int(self.seen))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, ..., n) -> (B, ..., m): q_home + net_b((x - x_home) / input_scale) for each trial b."""
         B, lead = x.shape[0], x.shape[:-1]
         xs = (x.reshape(B, -1, self.in_dim) - self.x_home) / self.input_scale
+        return (self.home + self._net(xs)).reshape(*lead, self.out_dim)
+
+    def _net(self, xs: torch.Tensor) -> torch.Tensor:
+        """output_scale * net_b(xs) for scaled inputs xs (B, N, n), with the acting parameters."""
         skeleton = self._skeleton
 
         def one(p, bufs, xb):
             return functional_call(skeleton, (p, bufs), (xb,))
 
         y = vmap(one)(*self._stacked(), xs)
-        if self.output_scale != 1.0:
-            y = self.output_scale * y
-        return (self.home + y).reshape(*lead, self.out_dim)
+        return self.output_scale * y if self.output_scale != 1.0 else y
 
     def learn(self, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr=None) -> None:
         """Store (x, q, w) in the replay, then `steps` Adam steps, each on a minibatch of it (the newest sample
@@ -172,18 +224,32 @@ class Ensemble(Learner):
         opt = self._opt
         if self.lr_decay is not None:         # lr / (1 + t / lr_decay): Adam's noise floor falls as data accumulate
             opt.param_groups[0]["lr"] = self.lr / (1.0 + t / self.lr_decay)
-        for s in range(self.steps):
-            u = self._rng.uniform("ensemble/replay", t * self.steps + s, (self.batch,))
-            idx = (u * filled).long().clamp_max(filled - 1).to(self.rx.device)
-            idx[:, 0] = slot
-            X = self.rx.gather(1, idx.unsqueeze(-1).expand(-1, -1, self.in_dim))
-            Q = self.rq.gather(1, idx.unsqueeze(-1).expand(-1, -1, self.out_dim))
-            W = self.rw.gather(1, idx)
-            opt.zero_grad(set_to_none=True)
-            with torch.enable_grad():
-                err = Q - self(X)
-                ((W * (err * err).sum(-1)).sum() / self.batch).backward()
-            opt.step()
+        batch = self.batch_at(t)
+        B, R = self.trials, self.replay
+        base = (torch.arange(B, device=self.rx.device) * R).unsqueeze(1)
+        object.__setattr__(self, "_train_view", True)
+        try:
+            for s in range(self.steps):
+                u = self._rng.uniform("ensemble/replay", t * self.steps + s, (batch,))
+                idx = (u * filled).long().clamp_max(filled - 1).to(self.rx.device)
+                idx[:, 0] = slot
+                flat = (idx + base).reshape(-1)          # the same values as a gather along dim 1, one copy each
+                X = self.rx.view(B * R, self.in_dim).index_select(0, flat).view(B, batch, self.in_dim)
+                Q = self.rq.view(B * R, self.out_dim).index_select(0, flat).view(B, batch, self.out_dim)
+                W = self.rw.view(B * R).index_select(0, flat).view(B, batch)
+                self._step(X, Q, W, batch)
+        finally:
+            object.__setattr__(self, "_train_view", False)
+        self._update_average(t)
+
+    def _step(self, X, Q, W, batch: int) -> None:
+        """One Adam step on sum w ||q - g(x)||^2 / batch over the minibatch (X, Q, W), by autograd."""
+        opt = self._opt
+        opt.zero_grad(set_to_none=True)
+        with torch.enable_grad():
+            err = Q - self(X)
+            ((W * (err * err).sum(-1)).sum() / batch).backward()
+        opt.step()
         opt.zero_grad(set_to_none=True)
 
     def get_extra_state(self):

@@ -109,7 +109,8 @@ class Poly:
 
 
 ENSEMBLE_KEYS = {"seed": int, "input_scale": NUM, "adam_lr": NUM, "replay": int, "batch": int, "lr_decay": NUM,
-                 "steps": int, "output_scale": NUM, "weight_decay": NUM}   # learners/ensemble.py
+                 "steps": int, "output_scale": NUM, "weight_decay": NUM, "late_batch": int, "late_after": int,
+                 "average": NUM}   # learners/ensemble.py
 
 
 class Mlp:
@@ -118,13 +119,13 @@ class Mlp:
     x 3000): S50 20 / 20 / 30 and D^X_3000 4.6 / 6.9 / 5.9 mm on planar 5 / 20 / UR5 (batch 64: 45 / 35 / 45,
     5.1 / 7.5 / 4.7 mm)."""
 
-    keys: ClassVar[dict] = {"type": str, "hidden": list, "activation": str, **ENSEMBLE_KEYS}
+    keys: ClassVar[dict] = {"type": str, "hidden": list, "activation": str, "kernel": str, **ENSEMBLE_KEYS}
     DEFAULTS: ClassVar[dict] = {"batch": 1024}
 
     def build(self, sec, task, dtype):
         from ..learners.mlp import MLP
 
-        kw = {**self.DEFAULTS, **_given(sec, "hidden", "activation", *ENSEMBLE_KEYS)}
+        kw = {**self.DEFAULTS, **_given(sec, "hidden", "activation", "kernel", *ENSEMBLE_KEYS)}
         if "hidden" in kw:
             kw["hidden"] = tuple(int(h) for h in kw["hidden"])
         return MLP(task.trials, task.in_dim, task.out_dim, home=task.home, x_home=task.x_home, dtype=dtype, **kw)
