@@ -22,6 +22,7 @@ import torch
 from . import config as C
 from .errors import guarded, is_ours
 from .flags import home_value, join_negative_values
+from .plants.pose import layout_of
 from .spec.goals import build_goals
 from .spec.learners import AUTO_RADIUS
 from .spec.plants import build_plant
@@ -50,7 +51,7 @@ def shipped_lines() -> list[str]:
 
 
 def robot_lines(urdf: str, ee: str | None = None, home="auto", goals: dict | None = None,
-                coords: str = "xyz", joints=None, sim: dict | None = None) -> list[str]:
+                coords: str = "xyz", joints=None, sim: dict | None = None, pose_keys: dict | None = None) -> list[str]:
     """The info screen for a URDF file or short name: links, joints, and with `ee` the plant's home,
     f(q_home), reach and goals (the auto box unless `goals` gives others); with `sim` (MuJoCo plant keys,
     {} for the defaults) the static sag at home."""
@@ -65,7 +66,7 @@ def robot_lines(urdf: str, ee: str | None = None, home="auto", goals: dict | Non
              *_wrap("leaf links (effector candidates)", [l for l in links if l not in parents])]
     plant = None
     if ee:
-        pcfg = {"type": "urdf", "urdf": str(path), "ee": ee, "coords": coords, "home": home}
+        pcfg = {"type": "urdf", "urdf": str(path), "ee": ee, "coords": coords, "home": home, **(pose_keys or {})}
         if joints:
             pcfg["joints"] = list(joints)
         with warnings.catch_warnings(record=True) as caught:
@@ -110,14 +111,34 @@ def robot_lines(urdf: str, ee: str | None = None, home="auto", goals: dict | Non
     except C.ConfigError as e:
         lines.append(f"goals: not usable: {e}")
         return lines
-    lo, hi = g.min(0).values, g.max(0).values
     kind = "auto" if "auto" in gcfg else "given"
+    layout = layout_of(plant)
+    if layout is not None:        # pose goals (issue 25): positions in metres, orientations in degrees
+        return [*lines, *pose_goal_lines(plant, g, layout, kind)]
+    lo, hi = g.min(0).values, g.max(0).values
     edge = float((hi - lo).max())
     size = f", edge {edge:.4g} m"
     if gcfg.get("auto") is True:
         size += f" ({edge / reach:.3g} x reach; default {AUTO_FRACTION} x, shrunk by 0.8 while a goal is unreachable)"
     lines.append(f"goals ({kind}): {g.shape[0]} in the box {_fmt(lo)} .. {_fmt(hi)}{size}")
     return lines
+
+
+def pose_goal_lines(plant, g: torch.Tensor, layout, kind: str) -> list[str]:
+    """The pose goal box: positions' box, the orientations' range in degrees about each reference axis, rot_scale,
+    and which outcome directions the effector cannot reach (pose.pose_deficit)."""
+    from .plants.pose import pose_deficit
+
+    k = layout.npos
+    lo, hi = g[:, :k].min(0).values, g[:, :k].max(0).values
+    deg = torch.rad2deg(g[:, k:] / layout.scale)
+    names = ["rx", "ry", "rz"] if layout.kind == "rot" else ["theta"]
+    rng = ", ".join(f"{n} {float(a):.1f}..{float(b):.1f}" for n, a, b in zip(names, deg.min(0).values, deg.max(0).values))
+    miss = pose_deficit(plant, plant.coords)
+    return [f"goals ({kind}): {g.shape[0]} poses; positions in the box {_fmt(lo)} .. {_fmt(hi)} "
+            f"(edge {float((hi - lo).max()):.4g} m), orientations [deg from the reference] {rng}",
+            f"pose outcome: position [m], then rot_scale {plant.rot_scale:.4g} m/rad x rotation vector from the reference "
+            f"{_fmt(plant.reference)} (rad)" + (f"; cannot reach: {', '.join(miss)}" if miss else "")]
 
 
 def sag_line(sec: dict) -> str:
@@ -134,6 +155,7 @@ def sag_line(sec: dict) -> str:
 def info(robot: str | None = None, ee: str | None = None, home="auto", goals: dict | None = None,
          coords: str = "xyz", joints=None, sim: dict | None = None) -> str:
     """The whole info screen as text; a preset .toml is read for its plant and goals."""
+    pose_keys = None
     if robot is None:
         return "\n".join(shipped_lines())
     if str(robot).endswith(".toml"):
@@ -149,7 +171,8 @@ def info(robot: str | None = None, ee: str | None = None, home="auto", goals: di
         ee, coords, joints = ee or pl.get("ee"), pl.get("coords", coords), joints or pl.get("joints")
         home = pl.get("home", home) if home == "auto" else home
         goals = goals or cfg.get("goals")
-    return "\n".join([*robot_lines(robot, ee, home, goals, coords, joints, sim), *shipped_lines()])
+        pose_keys = {k: pl[k] for k in ("rot_scale", "reference") if k in pl}      # pose presets (issue 25)
+    return "\n".join([*robot_lines(robot, ee, home, goals, coords, joints, sim, pose_keys), *shipped_lines()])
 
 
 def command(argv, prog: str = "gbtorch info") -> int:
