@@ -225,7 +225,7 @@ def test_resume_other_plants_and_learners(tmp_path, name):
     same_outputs(tmp_path / "full", tmp_path / "cut")
 
 
-@pytest.mark.parametrize("kind", ["polynomial", "mlp", "annealed-llm"])
+@pytest.mark.parametrize("kind", ["polynomial", "mlp", "mlp-averaged", "annealed-llm"])
 def test_rebuild_is_generic_over_learner_class(tmp_path, kind):
     """Any learner with config() == its constructor arguments comes back from class + config + state_dict."""
     from gbtorch.babbling.online import OnlineGoalBabbling
@@ -241,6 +241,11 @@ def test_rebuild_is_generic_over_learner_class(tmp_path, kind):
         from gbtorch.learners.mlp import MLP as L
 
         learner = L(2, 2, 3, hidden=(8,), home=plant.home, seed=3)
+    elif kind == "mlp-averaged":   # issue 29: the averages and the schedule's position are state too
+        from gbtorch.learners.mlp import MLP as L
+
+        learner = L(2, 2, 3, hidden=(8,), home=plant.home, seed=3, kernel="manual", average=0.99, batch=16,
+                    late_batch=4, late_after=25)
     else:   # the LLM's per-unit experience (resp) is state too, and grows with the units
         from gbtorch.learners.llm import LocallyLinearMap as L
 

@@ -6,7 +6,7 @@ of recent weighted samples (Ensemble.learn); the epoch and motor loops use its g
 initial weights come from a seed of its own, so they do not depend on B.
 
 kernel = "manual" (issue 29) runs the same model by batched matrix products (mlp_step.py): the online step
-without autograd and vmap and with the fused Adam; the numbers agree with "autograd" (the constructor's
+without autograd and vmap, Adam by its multi-tensor (foreach) kernel; the numbers agree with "autograd" (the constructor's
 default, what old checkpoints ran) to rounding, not bit for bit.
 """
 from __future__ import annotations
@@ -56,7 +56,7 @@ class MLP(Ensemble):
                          late_after=late_after, average=average, dtype=dtype)
 
     def _adam_options(self) -> dict:
-        return {"fused": True} if self.kernel == "manual" else {}
+        return {"foreach": True} if self.kernel == "manual" else {}   # the fused Adam depends on B (SIMD tails)
 
     def _layers(self, params):
         """The stacked (weights, biases) of the Linear layers, first to last."""

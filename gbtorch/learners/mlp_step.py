@@ -3,7 +3,7 @@ Linear-activation-...-Linear networks of B trials by batched matrix products, no
 
 ws[l] (B, out, in) and bs[l] (B, out) are layer l's stacked weights and biases; xs (B, N, n) the scaled
 inputs. `forward` keeps each hidden layer's activations h_l, from which every activation's derivative
-is computed (tanh' = 1 - h^2, relu' = [h > 0], sigmoid' = h (1 - h), softplus' = 1 - e^-h), and
+is computed (tanh' = 1 - h^2, relu' = [h > 0], sigmoid' = h (1 - h), softplus' = 1 - e^-h, 1 above torch's threshold 20), and
 `grads` returns d loss / d (ws, bs) for d loss / d y = dy (B, N, m), layer by layer (tests hold it to
 autograd). Each trial's numbers come from its own slices of the batched products.
 """
@@ -21,7 +21,8 @@ def derivative(activation: str, h: torch.Tensor) -> torch.Tensor:
         return (h > 0).to(h.dtype)
     if activation == "sigmoid":
         return h * (1.0 - h)
-    return -torch.expm1(-h)     # softplus: sigmoid(z) = 1 - exp(-softplus(z))
+    # softplus: sigmoid(z) = 1 - exp(-softplus(z)); torch's softplus is the identity above 20 (threshold)
+    return torch.where(h > 20.0, 1.0, -torch.expm1(-h))
 
 
 def forward(ws, bs, activation: str, xs: torch.Tensor):
