@@ -34,18 +34,6 @@ MOVEMENTS = {"planar5_pose": 3000, "ur5_pose": 10000, "panda_pose": 10000}
 TARGETS = {"planar5_pose": (3.0, 1.0, None, None), "ur5_pose": (5.0, 1.0, 10.0, 2.0), "panda_pose": (5.0, 1.0, 10.0, 2.0)}
 
 
-def goal_frames(plant, goals: torch.Tensor):
-    """Goals in outcome units -> world frames (positions (K, 3), rotations (K, 3, 3)): R = R_ref exp(r)."""
-    lay = plant.pose_layout
-    pos = torch.zeros(goals.shape[0], 3, dtype=torch.float64)
-    pos[:, plant._coord_idx] = goals[:, :lay.npos].double()
-    r = goals[:, lay.npos:].double() / lay.scale
-    if lay.kind == "theta":
-        r = torch.cat((torch.zeros(r.shape[0], 2, dtype=torch.float64), r), 1)
-    ref = pose.exp_so3(torch.tensor(plant.reference, dtype=torch.float64))
-    return pos, ref @ pose.exp_so3(r)
-
-
 def pk_reference(plant, goals: torch.Tensor) -> dict:
     """PseudoInverseIK on the plant's chain for the full goal poses, from home: success rate, errors, time/goal."""
     import pytorch_kinematics as pk
@@ -57,7 +45,7 @@ def pk_reference(plant, goals: torch.Tensor) -> dict:
                         for n in names], dtype=torch.float64).clamp(-10, 10)
     ik = pk.PseudoInverseIK(chain, retry_configs=home[None], joint_limits=lim, max_iterations=200,
                             early_stopping_any_converged=True)
-    pos, rot = goal_frames(plant, goals)
+    pos, rot = pose.frames_of(plant, goals)
     t = time.perf_counter()
     sol = ik.solve(pk.Transform3d(pos=pos, rot=rot, dtype=torch.float64)).solutions[:, 0]
     seconds = time.perf_counter() - t

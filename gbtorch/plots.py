@@ -163,6 +163,10 @@ def reach_figures(plant, learner, goals, out_dir, trial: int = 0, title: str = "
     q, x = q[trial], x[trial]
     n = goals.shape[-1]
     label = f"{title + ': ' if title else ''}trial {trial}"
+    if getattr(plant.unwrapped, "pose_layout", None) is not None:       # pose goals: frames (issue 25)
+        from .plots_pose import reach_pose
+
+        return [reach_pose(plant.unwrapped, goals, x, out_dir / "reach_pose.png", title=f"{label}: goal vs reached frames")]
     if n == 2:
         chain = None
         try:

@@ -147,6 +147,19 @@ def pose_errors(layout: PoseLayout, x: torch.Tensor, goals: torch.Tensor) -> tup
     return pos, torch.rad2deg(ang)
 
 
+def frames_of(plant, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Outcomes (..., n) of a pose plant -> world frames: positions (..., 3) (unobserved coordinates 0) and
+    rotations R = R_ref exp(r) (..., 3, 3) (theta: about the reference z axis)."""
+    lay = plant.pose_layout
+    x = x.double()
+    pos = torch.zeros(*x.shape[:-1], 3, dtype=torch.float64)
+    pos[..., list(plant._coord_idx)] = x[..., :lay.npos]
+    r = x[..., lay.npos:] / lay.scale
+    if lay.kind == "theta":
+        r = torch.cat((torch.zeros(*r.shape[:-1], 2, dtype=torch.float64), r), -1)
+    return pos, exp_so3(torch.tensor(plant.reference, dtype=torch.float64)) @ exp_so3(r)
+
+
 def check_goal_orientations(layout: PoseLayout, goals: torch.Tensor) -> None:
     """A ValueError naming the first goal whose rotation vector is near pi (the log map is ambiguous there: r and
     -r name the same rotation, and outcomes jump between them) or more than 90 deg from the reference."""
