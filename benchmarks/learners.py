@@ -8,8 +8,8 @@
 Rows: LLM with each rule, polynomial (recursive least squares), MLP (Adam on a replay) and the README's
 user network (`make_net` below, through Ensemble) x planar 5, planar 20 (robots/planar*.toml) and UR5
 (robots/ur5.toml). Columns: S50, S90 (movements until 50% / 90% of trials reach 0.1 D^X_0, thesis 6.13),
-median D^X at 100 / 1000 / 3000 movements on the training goals, median D^X on 400 held-out goals drawn
-uniformly in the training goals' bounding box, and trial-samples/s of the whole loop.
+median D^X at 100 / 1000 / 3000 movements on the training goals, median (and mean over trials) D^X on 400
+held-out goals drawn uniformly in the training goals' bounding box, and trial-samples/s of the whole loop.
 """
 from __future__ import annotations
 
@@ -91,12 +91,13 @@ def run(robot: str, name: str, trials: int, movements: int, seed: int = 0, overr
         curve.append(measures(plant, learner, goals)["dx"])
         marks.append(r)
     dx = torch.stack(curve)
+    ho = measures(plant, learner, held_out(goals))["dx"]
     return {"robot": robot, "learner": label or name, "overrides": overrides or {}, "trials": trials,
             "movements": movements, "S50": bootstrap_speed(marks, dx, 0.5), "S90": bootstrap_speed(marks, dx, 0.9),
             "dx0": float(dx[0].median()),
             "dx": {r: float(dx[marks.index(r)].median()) for r in (*MARKS, movements) if r in marks},
             "dx_max": float(dx[-1].max()),
-            "held_out": float(measures(plant, learner, held_out(goals))["dx"].median()),
+            "held_out": float(ho.median()), "held_out_mean": float(ho.mean()),
             "finite": all(bool(torch.isfinite(t).all()) for t in (*learner.parameters(), *learner.buffers())),
             "diverged": diverged, "memory_bytes_per_trial": memory_per_trial(learner),
             "rate": loop.t * trials / max(busy, 1e-9)}
@@ -110,15 +111,15 @@ def memory_per_trial(learner) -> int:
 def table(results: list[dict]) -> str:
     def mm(v):
         return "-" if v is None else f"{1000 * v:.1f}"
-    rows = ["| robot | learner | S50 | S90 | D^X_100 mm | D^X_1000 mm | D^X_3000 mm | held-out mm | trial-samples/s |",
-            "|" + "---|" * 9]
+    rows = ["| robot | learner | S50 | S90 | D^X_100 mm | D^X_1000 mm | D^X_3000 mm | held-out mm (mean) | "
+            "trial-samples/s |", "|" + "---|" * 9]
     for r in results:
         d = {int(k): v for k, v in r["dx"].items()}
         end = max(d)
         last = mm(d.get(3000)) if end in MARKS else f"{mm(d[end])} @{end}"
         note = f" (diverged: {r['diverged'][:60]})" if r.get("diverged") else ""
         rows.append(f"| {r['robot']} | {r['learner']}{note} | {r['S50']} | {r['S90']} | {mm(d.get(100))} "
-                    f"| {mm(d.get(1000))} | {last} | {mm(r['held_out'])} | {r['rate']:,.0f} |")
+                    f"| {mm(d.get(1000))} | {last} | {mm(r['held_out'])} ({mm(r.get('held_out_mean'))}) | {r['rate']:,.0f} |")
     return "\n".join(rows)
 
 
