@@ -30,6 +30,7 @@ from .spec.plants import build_plant  # noqa: F401
 NUM = (int, float)
 BABBLING = {"L": int, "p_home": NUM, "sigma": NUM, "sigma_delta": NUM, "sigma_b": NUM, "sigma_delta_b": NUM,
             "lr": NUM, "delta_psi": NUM, "delta_q": NUM, "goal_selection": str,
+            "explore_gain": NUM, "explore_from": int, "explore_until": int,      # re-exploration (issue 24)
             "coords": str}   # the coordinates the loop explores and learns in: cartesian or psi (Sec. 7.2)
 RUN = {"trials": int, "movements": int, "eval_every": int, "seed": int, "device": str, "dtype": str}
 SECTIONS = {"name": str, "description": str, "plant": dict, "goals": _goals.KEYS, "learner": dict,
@@ -166,6 +167,9 @@ def run_settings(cfg: dict) -> dict:
     return {**DEFAULT_RUN, **cfg.get("run", {})}
 
 
+INT_PARAMS = ("L", "explore_from", "explore_until")     # [babbling] keys that are counts
+
+
 def build_params(bcfg: dict) -> OnlineParams:
     """[babbling] -> the loop's parameters (coords is the loop's coordinates, see loop_coords)."""
     bad = [k for k, v in bcfg.items() if isinstance(v, float) and not math.isfinite(v)]
@@ -174,7 +178,7 @@ def build_params(bcfg: dict) -> OnlineParams:
     if ("delta_psi" in bcfg) != ("delta_q" in bcfg) or not all(bcfg.get(k, 1) > 0 for k in ("delta_psi", "delta_q")):
         raise ConfigError("babbling.delta_psi and babbling.delta_q (Algorithm 3 step lengths) go together and must be > 0")
     try:
-        p = params_from_dict({k: v if isinstance(v, str) else int(v) if k == "L" else float(v)
+        p = params_from_dict({k: v if isinstance(v, str) else int(v) if k in INT_PARAMS else float(v)
                               for k, v in bcfg.items() if k != "coords"})
     except ValueError as e:                                   # e.g. an unknown goal_selection
         raise ConfigError(f"babbling: {e}") from None

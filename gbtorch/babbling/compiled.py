@@ -35,14 +35,15 @@ RECOMPILES = 64      # graphs per compiled function in one process: each (B, m, 
                      # dynamo's default limit of 8 is reached by a process that runs several loops (tests, sweeps)
 
 
-def _command(x_start, x_end, q_start, home, frac, gd, ab, PT, W, o, d: float):
-    """x*_t on the movement's path and the command q_t: g(x*) + A x* + b (6.2) goal-directed, (6.7) homeward."""
+def _command(x_start, x_end, q_start, home, frac, gd, ab, gain, PT, W, o, d: float):
+    """x*_t on the movement's path and the command q_t: g(x*) + gain (A x* + b) (6.2) goal-directed, (6.7)
+    homeward; gain (0-dim) is the re-exploration factor (OnlineParams.exploration_at)."""
     xs = torch.lerp(x_start, x_end, frac)
     n = xs.shape[1]
     e = ab[..., n] + ab[..., 0] * xs[:, 0:1]
     for i in range(1, n):
         e = e + ab[..., i] * xs[:, i:i + 1]
-    q_cmd = torch.where(gd.unsqueeze(-1), llm_step.forward(xs, PT, W, o, d) + e, torch.lerp(q_start, home, frac))
+    q_cmd = torch.where(gd.unsqueeze(-1), llm_step.forward(xs, PT, W, o, d) + e * gain, torch.lerp(q_start, home, frac))
     return xs, q_cmd
 
 
@@ -69,11 +70,11 @@ def _learn(q_cmd, q, x, xs, gd, x_prev, q_prev, xs_prev, noise, sigma_delta, nor
     return x, q, xs_eff
 
 
-def _samples(plant, x_start, x_end, q_start, fracs, gd, x_prev, q_prev, xs_prev, noise, sigma_delta, norm, ab, P, PT, W,
-             o, count, resp, skipped, diverged, lr, d: float, rule: str):
+def _samples(plant, x_start, x_end, q_start, fracs, gd, x_prev, q_prev, xs_prev, noise, gain, sigma_delta, norm, ab, P, PT,
+             W, o, count, resp, skipped, diverged, lr, d: float, rule: str):
     """len(fracs) consecutive samples of one movement with the plant inside the graph; noise (B, S, m, n+1)."""
     for s in range(fracs.shape[0]):
-        xs, q_cmd = _command(x_start, x_end, q_start, plant.home, fracs[s], gd, ab, PT, W, o, d)
+        xs, q_cmd = _command(x_start, x_end, q_start, plant.home, fracs[s], gd, ab, gain, PT, W, o, d)
         q, x = plant.step(q_cmd)
         x_prev, q_prev, xs_prev = _learn(q_cmd, q, x, xs, gd, x_prev, q_prev, xs_prev, noise[:, s], sigma_delta, norm,
                                          ab, P, PT, W, o, count, resp, skipped, diverged, lr, d, rule)
@@ -167,12 +168,13 @@ class CompiledSteps:
         fracs = self._fracs[(lp.t % L) // S]
         state = (pert.sigma_delta, pert.norm, pert.ab, g.prototypes, self._PT(), g.W.detach(), g.o.detach(), g.count,
                  getattr(g, "resp", None), self._skipped, self._diverged, lp.params.lr, g.radius, g.rule)
+        gain = torch.tensor(lp.params.exploration_at(lp.movements), dtype=pert.ab.dtype, device=pert.ab.device)
         if self.fused:
             x, q, xs = self._run(lp.plant, lp.x_start, lp.x_end, lp.q_start, fracs, lp.goal_directed, lp.x_prev,
-                                 lp.q_prev, lp.xs_prev, noise, *state)
+                                 lp.q_prev, lp.xs_prev, noise, gain, *state)
         else:
             xs, q_cmd = self._cmd(lp.x_start, lp.x_end, lp.q_start, lp.plant.home, fracs[0], lp.goal_directed, pert.ab,
-                                  state[4], state[5], state[6], g.radius)
+                                  gain, state[4], state[5], state[6], g.radius)
             q, x = lp.plant.step(q_cmd)
             x, q, xs = self._learn(q_cmd, q, x, xs, lp.goal_directed, lp.x_prev, lp.q_prev, lp.xs_prev, noise[:, 0],
                                    *state)

@@ -91,6 +91,12 @@ class GoalBabblingLoop:
         """The selector's next end-point for the trials in `where`, `current` for the others."""
         return torch.where(where.unsqueeze(-1), self.selector.draw(where, self.t), current)
 
+    def _explore(self, x: torch.Tensor) -> torch.Tensor:
+        """E_t(x*) (6.8) for the current movement, scaled by the re-exploration schedule (params.exploration_at)."""
+        e = self.perturbation(x)
+        s = self.params.exploration_at(self.movements)
+        return e if s == 1.0 else e.mul_(s)
+
     def _observe_reach(self, ended: torch.Tensor) -> None:
         """Tell the selector the reaching error ||x - x*|| of the goal-directed movements that ended where `ended`:
         the last sample's outcome against the end-point, as the loop observed them."""

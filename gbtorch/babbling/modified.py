@@ -73,7 +73,7 @@ class ModifiedGoalBabbling(GoalBabblingLoop):
         p, gd = self.params, self.goal_directed.unsqueeze(-1)
         q_home = self.plant.home.to(self.q_cmd).expand_as(self.q_cmd)
         target, at_goal = toward(self.target, self.x_end, p.delta_psi)                  # (7.1)
-        q_goal = self.g(target) + self.perturbation(target)                             # (7.2)
+        q_goal = self.g(target) + self._explore(target)                                 # (7.2)
         q_back, at_home = toward(self.q_cmd, q_home, p.delta_q)                         # (7.3)
         q_cmd = torch.where(gd, q_goal, q_back)
         self._execute_and_learn(self.g, q_cmd, target, self.psi)                        # executed q, never q*

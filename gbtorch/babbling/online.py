@@ -50,7 +50,7 @@ class OnlineGoalBabbling(GoalBabblingLoop):
         # (6.3) as torch.lerp, exact at both ends: a goal drawn twice gives a zero intended step (w_dir = 1),
         # not rounding noise whose direction would set w_dir at random
         xs = torch.lerp(self.x_start, self.x_end, frac)
-        q_cmd = self._per_trial(lambda: self.learner(xs) + self.perturbation(xs),            # (6.2)
+        q_cmd = self._per_trial(lambda: self.learner(xs) + self._explore(xs),                # (6.2)
                                 lambda: torch.lerp(self.q_start, self.plant.home, frac))      # (6.7)
         q = self._execute_and_learn(self.learner, q_cmd, xs)
         if frac >= 1:                                     # every trial ends its movement now

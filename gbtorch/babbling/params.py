@@ -18,12 +18,29 @@ class OnlineParams:
     sigma_delta_b: float | None = None  # walk step of b; None: = sigma_delta
     lr: float = 0.1             # learning rate eta (Sec. 6.2.3)
     goal_selection: str = "random"  # which goal next (selection.py); random: uniform, as the thesis
+    # re-exploration (issue 24; not in the thesis): E's amplitude jumps to explore_gain x at movement explore_from
+    # and falls back linearly to 1 x by explore_until (exploration_at); explore_gain = 1 is the thesis's loop
+    explore_gain: float = 1.0
+    explore_from: int = 100
+    explore_until: int = 1000
 
     homogeneous = False         # not a field: Algorithm 2's L-step paths
 
     def __post_init__(self):
         if self.goal_selection not in SELECTORS:
             raise ValueError(f"unknown goal selection {self.goal_selection!r}; known: {', '.join(SELECTORS)}")
+        if not self.explore_gain > 0 or not 0 <= self.explore_from < self.explore_until:
+            raise ValueError(f"re-exploration needs explore_gain > 0 and 0 <= explore_from < explore_until, got "
+                             f"{self.explore_gain}, {self.explore_from}, {self.explore_until}")
+
+    def exploration_at(self, movements: int) -> float:
+        """The factor on E_t (6.8) after `movements` movements: 1 before explore_from, explore_gain at it, then
+        linearly back to 1 at explore_until (a trial that locked into a poor posture branch while bootstrapping
+        gets a wide search for a better one, and the late samples are as precise as the thesis's)."""
+        g, a, b = self.explore_gain, self.explore_from, self.explore_until
+        if g == 1.0 or not a <= movements < b:
+            return 1.0
+        return 1.0 + (g - 1.0) * (b - movements) / (b - a)
 
     def as_dict(self) -> dict:
         return asdict(self)

@@ -70,7 +70,10 @@ def build(cfg: dict, device=None, *, state: dict | None = None, plant=None) -> R
     model = build_model(cfg.get("learner", {}), task_for(plant, run["trials"], coords), dtype)
     if state is not None:
         load_state(model, state["learner"], "learner")
-    params = C.build_params(cfg.get("babbling", {}))
+    bcfg = cfg.get("babbling", {})
+    if state is not None and "explore_gain" not in bcfg:      # a checkpoint from before issue 24 ran without it
+        bcfg = {**bcfg, "explore_gain": 1.0}
+    params = C.build_params(bcfg)
     plant, model, goals = plant.to(device), model.to(device), goals.to(device)
     loop_state = state["loop"] if state is not None else {}
     loop = make_loop(plant, join(model, coords), goals, params, seed=int(loop_state.get("seed", run["seed"])),
