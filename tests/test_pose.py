@@ -185,3 +185,17 @@ def test_pose_run_writes_units_and_resumes_bit_identical(tmp_path):
     sj = json.loads((part / "summary.json").read_text())
     assert {k: v for k, v in sj.items() if k not in ("seconds", "interrupted")} == \
         {k: v for k, v in s.items() if k not in ("seconds", "interrupted")}
+
+
+def test_pose_eval_table_and_frames_figure(tmp_path):
+    from gbtorch.eval import evaluate_checkpoint, format_table
+    from gbtorch.outputs import write_plots
+
+    T.train(cfg_small(), tmp_path, quiet=True, plots=False)
+    res = evaluate_checkpoint(tmp_path / "checkpoint.pt")
+    assert res["position"]["median"] > 0 and 0 < res["angle_deg"]["median"] < 180
+    text = format_table(res)
+    assert "angle, per-trial mean" in text and "position, trials x goals" in text
+    r = res["_tensors"]
+    files = write_plots(tmp_path, r[0], r[1], r[2])
+    assert any(f.name == "reach_pose.png" and f.stat().st_size > 0 for f in files)
