@@ -1,7 +1,7 @@
 """The slow tail of trials (issue 24, part 1: diagnosis): what makes the worst trials slow.
 
     OMP_NUM_THREADS=1 python benchmarks/tail.py [--configs planar5 planar20] [--trials 100] [--movements 2000]
-        [--seed 0] [--worst 10] [--plot tail.png] [--json FILE] [--stall-explore THR CAP]
+        [--seed 0] [--worst 10] [--plot tail.png] [--json FILE] [--set KEY=VALUE ...] [--stall-explore THR CAP]
 
 Each preset (robots/*.toml as shipped: LLM rule blend) runs B trials batched, seed 0. Every trial is evaluated
 on 400 held-out goals drawn uniformly in the goal box (the bounding box of the preset's goals, generator seed
@@ -115,8 +115,9 @@ class Recorder:
 
 
 def run(name: str, trials: int, movements: int, seed: int, goal_seed: int, n_goals: int,
-        stall: tuple[float, float] | None = None) -> dict:
+        stall: tuple[float, float] | None = None, babbling: dict | None = None) -> dict:
     cfg = C.load_preset(ROOT / "robots" / f"{name}.toml")
+    cfg["babbling"] = {**cfg.get("babbling", {}), **(babbling or {})}
     plant = C.build_plant(cfg["plant"], goals=cfg["goals"])
     goals = C.build_goals(cfg["goals"], plant.outcome_dim, C.coords_of(plant), plant=plant)
     learner = C.build_learner(cfg.get("learner", {}), trials, plant)
@@ -349,6 +350,9 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--plot", nargs="?", const="tail.png", help="histogram of per-trial held-out means (PNG)")
     ap.add_argument("--json", help="also write the summaries to this file")
+    ap.add_argument("--set", nargs="+", metavar="KEY=VALUE", default=[],
+                    help="also run each preset with these [babbling] values (e.g. explore_gain=1: the loop without "
+                         "re-exploration, as before issue 24); as shipped and set on the same trials in this run")
     ap.add_argument("--stall-explore", nargs=2, type=float, metavar=("THR", "CAP"),
                     help="candidate fix, off by default: also run each preset with the perturbation of a movement "
                          "scaled by clamp(e_k / THR, 1, CAP), e_k the trial's own reaching-error EMA (0.7/0.3) at "
@@ -356,17 +360,21 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     results, summary = [], {}
-    variants = [None] + ([tuple(a.stall_explore)] if a.stall_explore else [])
+    sets = {k: float(v) for k, v in (kv.split("=", 1) for kv in a.set)}
+    variants = [(None, None)] + ([(None, sets)] if sets else []) + \
+        ([(tuple(a.stall_explore), None)] if a.stall_explore else [])
     for name in a.configs:
-        for st in variants:
-            res = run(name, a.trials, a.movements, a.seed, a.goal_seed, a.goals, st)
+        for st, over in variants:
+            res = run(name, a.trials, a.movements, a.seed, a.goal_seed, a.goals, st, over)
             if st is not None:
                 res["name"] = f"{name} stall-explore {st[0]:g} {st[1]:g}"
+            if over:
+                res["name"] = f"{name} " + " ".join(f"{k}={v:g}" for k, v in over.items())
             summary[res["name"]] = {"histogram": histogram(res), **diagnose(res, a.worst)}
             results.append(res)
             del res["rec"]                                 # the per-sample records: not kept past the tables
-    if a.stall_explore:
-        print("\n# baseline against stall-explore (same trials): mean / median / q90 / worst (mm), > 5 mm / 1 cm / 2 cm")
+    if len(variants) > 1:
+        print("\n# as shipped against the variants (same trials): mean / median / q90 / worst (mm), > 5 mm / 1 cm / 2 cm")
         for name, s in summary.items():
             h = s["histogram"]
             print(f"{name:>32}: {mm(h['mean'])} / {mm(h['median'])} / {mm(h['q90'])} / {mm(h['worst'])}   "

@@ -7,7 +7,7 @@ import torch
 
 from gbtorch import config as C
 from gbtorch.babbling.goals import planar_grid_goals
-from gbtorch.babbling.online import OnlineGoalBabbling, OnlineParams
+from gbtorch.babbling.online import ModifiedParams, OnlineGoalBabbling, OnlineParams, make_loop
 from gbtorch.errors import ConfigError
 from gbtorch.learners.llm import LocallyLinearMap
 from gbtorch.plants import PlanarArm
@@ -54,6 +54,22 @@ def test_command_carries_gain_times_the_perturbation():
     # after the window the two loops explore alike again: the factor is 1 at explore_until
     late = OnlineParams(explore_gain=3.0, explore_from=0, explore_until=10)
     assert late.exploration_at(10) == 1.0
+
+
+def test_algorithm_3_command_carries_the_gain_too():
+    def loop(**kw):
+        plant = Recording(3, dtype=torch.float64)
+        llm = LocallyLinearMap(2, 2, 3, plant.home, plant.home_outcome(), dtype=torch.float64)
+        return make_loop(plant, llm, planar_grid_goals(torch.float64),
+                         ModifiedParams(sigma=0.05, sigma_delta=0.005, delta_psi=0.01, delta_q=0.002, **kw), 0)
+    plain, boosted = loop(), loop(explore_gain=3.0, explore_from=0, explore_until=10)
+    g0 = copy.deepcopy(plain.learner).requires_grad_(False)
+    plain.sample()
+    boosted.sample()
+    assert torch.equal(plain.target, boosted.target)                     # (7.1): the same first target
+    e1, e3 = (lp.plant.commands[0] - g0(lp.target) for lp in (plain, boosted))
+    assert float(e1.abs().min()) > 1e-4
+    assert torch.allclose(e3, 3.0 * e1, rtol=1e-12, atol=1e-15)
 
 
 def test_resume_inside_the_window_is_bit_identical():
