@@ -52,12 +52,12 @@ def small_net(n, m):
 
 def test_schedule_and_average_are_the_documented_steps():
     """Minibatch `batch` for samples t < late_after, `late_batch` after (stream "ensemble/replay" at t, shape
-    (batch_t,)); the acting model is a <- a + (1 - d_t)(p - a), d_t = min(average, (1 + t) / (10 + t)), after each
-    learn, while Adam trains p. Held to one plain network + torch.optim.Adam + its average per trial."""
+    (batch_t,)); the acting model is a <- a + (1 - d_t)(p - a) after each learn, d_t = min(average, (1 + k) / (10 + k))
+    with k = t - average_after (d_t = 0, a = p, before), while Adam trains p. Held to one plain network + torch.optim.Adam + its average per trial."""
     B, T, replay, avg = 2, 12, 4, 0.7
     x_home = torch.tensor([0.4, 0.1], dtype=D64)
     g = Ensemble(small_net, B, 2, 3, x_home=x_home, batch=5, replay=replay, lr=0.01, late_batch=2, late_after=5,
-                 average=avg, dtype=D64)
+                 average=avg, average_after=3, dtype=D64)
     nets = [small_net(2, 3).double() for _ in range(B)]
     for b, net in enumerate(nets):
         with torch.no_grad():
@@ -70,7 +70,7 @@ def test_schedule_and_average_are_the_documented_steps():
         g.learn(x, q, w, None)
         batch, filled = (5 if t < 5 else 2), min(t + 1, replay)
         u = rng.uniform("ensemble/replay", t, (batch,))
-        d = min(avg, (1 + t) / (10 + t))
+        d = 0.0 if t < 3 else min(avg, (1 + t - 3) / (10 + t - 3))
         for b, (net, opt) in enumerate(zip(nets, opts)):
             idx = [t % replay] + [min(int(v * filled), filled - 1) for v in u[b, 1:]]
             mem = [samples[t - ((t % replay) - i) % replay] for i in idx]

@@ -23,7 +23,9 @@ Issue 29, both off by default (the constructor's behaviour is the old one, so ol
 - `average`: Polyak averaging. The model that acts and is evaluated (forward, `_stacked`, exports) is an
   exponential moving average of the trained parameters, a <- a + (1 - d_t) (p - a) after every learn with
   d_t = min(average, (1 + t) / (10 + t)) (short memory while bootstrapping); the optimizer trains the raw
-  parameters p (`_raw`). The averages are buffers a0, a1, ..., so checkpoints carry them.
+  parameters p (`_raw`). The averages are buffers a0, a1, ..., so checkpoints carry them. `average_after`: the
+  average starts at that sample (a = p before; t above counts from there): an average lags, which costs the
+  bootstrap (planar 20, 6 trials: median D^X 60 mm after 20 movements averaged from the start, 45 mm without).
 """
 from __future__ import annotations
 
@@ -90,11 +92,13 @@ class Ensemble(Learner):
                  input_scale: float = 0.25, lr: float = 3e-3, lr_decay: float | None = 5000.0, replay: int = 2000,
                  batch: int = 64, seed: int = 0, steps: int = 1, output_scale: float = 1.0, weight_decay: float = 0.0,
                  late_batch: int | None = None, late_after: int = 0, average: float | None = None,
+                 average_after: int = 0,
                  dtype=torch.float32):
         super().__init__(trials, in_dim, out_dim)
-        if not ((late_batch is None or late_batch >= 1) and late_after >= 0 and (average is None or 0 < average < 1)):
-            raise ValueError(f"Ensemble needs late_batch >= 1, late_after >= 0 and 0 < average < 1; got {late_batch}, "
-                             f"{late_after}, {average}")
+        if not ((late_batch is None or late_batch >= 1) and late_after >= 0 and (average is None or 0 < average < 1)
+                and average_after >= 0):
+            raise ValueError(f"Ensemble needs late_batch >= 1, late_after >= 0, 0 < average < 1 and average_after >= 0; "
+                             f"got {late_batch}, {late_after}, {average}, {average_after}")
         if not (input_scale > 0 and lr > 0 and replay >= 1 and batch >= 1 and steps >= 1 and output_scale > 0
                 and weight_decay >= 0):
             raise ValueError(f"Ensemble needs input_scale > 0, lr > 0, replay >= 1, batch >= 1, steps >= 1, "
@@ -135,7 +139,7 @@ class Ensemble(Learner):
         self.register_buffer("rw", torch.zeros(B, self.replay, dtype=dtype))
         self.register_buffer("seen", torch.zeros((), dtype=torch.long))
         self.late_batch, self.late_after = None if late_batch is None else int(late_batch), int(late_after)
-        self.average = None if average is None else float(average)
+        self.average, self.average_after = None if average is None else float(average), int(average_after)
         if self.average is not None:          # the acting model: starts equal to the trained one
             for i in range(len(self._names)):
                 self.register_buffer(f"a{i}", getattr(self, f"p{i}").detach().clone())
@@ -179,7 +183,8 @@ class Ensemble(Learner):
 
     def _update_average(self, t: int) -> None:
         if self.average is not None:
-            d = min(self.average, (1.0 + t) / (10.0 + t))
+            k = t - self.average_after        # samples since averaging began; before: a = p
+            d = 0.0 if k < 0 else min(self.average, (1.0 + k) / (10.0 + k))
             with torch.no_grad():
                 torch._foreach_lerp_([getattr(self, f"a{i}") for i in range(len(self._names))],
                                      [getattr(self, f"p{i}") for i in range(len(self._names))], 1.0 - d)
