@@ -50,14 +50,18 @@ def small_net(n, m):
     return torch.nn.Sequential(torch.nn.Linear(n, 4), torch.nn.Tanh(), torch.nn.Linear(4, m))
 
 
-def test_schedule_and_average_are_the_documented_steps():
-    """Minibatch `batch` for samples t < late_after, `late_batch` after (stream "ensemble/replay" at t, shape
-    (batch_t,)); the acting model is a <- a + (1 - d_t)(p - a) after each learn, d_t = min(average, (1 + k) / (10 + k))
-    with k = t - average_after (d_t = 0, a = p, before), while Adam trains p. Held to one plain network + torch.optim.Adam + its average per trial."""
+@pytest.mark.parametrize("weighted", [False, True])
+def test_schedule_average_and_weighted_replay_are_the_documented_steps(weighted):
+    """Minibatch `batch` for samples t < late_after, then max(late_batch, batch * late_after // (t + 1)), step t
+    drawing the first batch_t of the (batch,) uniforms of stream "ensemble/replay" at t; weighted_replay: draw
+    k > 0 takes the first slot whose cumulative replay weight exceeds u_k * sum w and counts with sum w / filled.
+    The acting model is a <- a + (1 - d_t)(p - a) after each learn, d_t = min(average, (1 + k) / (10 + k)) with
+    k = t - average_after (d_t = 0, a = p, before), while Adam trains p. Held to one plain network +
+    torch.optim.Adam + its average per trial."""
     B, T, replay, avg = 2, 12, 4, 0.7
     x_home = torch.tensor([0.4, 0.1], dtype=D64)
     g = Ensemble(small_net, B, 2, 3, x_home=x_home, batch=5, replay=replay, lr=0.01, late_batch=2, late_after=5,
-                 average=avg, average_after=3, dtype=D64)
+                 average=avg, average_after=3, weighted_replay=weighted, dtype=D64)
     nets = [small_net(2, 3).double() for _ in range(B)]
     for b, net in enumerate(nets):
         with torch.no_grad():
@@ -66,15 +70,26 @@ def test_schedule_and_average_are_the_documented_steps():
     means = [[p.detach().clone() for p in net.parameters()] for net in nets]
     opts = [torch.optim.Adam(net.parameters(), lr=0.01) for net in nets]
     rng, samples = TrialRNG(0, B, dtype=D64), data(B, T)
+    sizes = []
     for t, (x, q, w) in enumerate(samples):
         g.learn(x, q, w, None)
-        batch, filled = (5 if t < 5 else 2), min(t + 1, replay)
-        u = rng.uniform("ensemble/replay", t, (batch,))
+        batch, filled = (5 if t < 5 else max(2, 25 // (t + 1))), min(t + 1, replay)
+        sizes.append(batch)
+        u = rng.uniform("ensemble/replay", t, (5,))[:, :batch]
         d = 0.0 if t < 3 else min(avg, (1 + t - 3) / (10 + t - 3))
         for b, (net, opt) in enumerate(zip(nets, opts)):
-            idx = [t % replay] + [min(int(v * filled), filled - 1) for v in u[b, 1:]]
-            mem = [samples[t - ((t % replay) - i) % replay] for i in idx]
-            X, Q, Wt = (torch.stack([s[k][b] for s in mem]) for k in range(3))
+            held = [samples[t - ((t % replay) - i) % replay] for i in range(filled)]     # replay slot i's sample
+            slot_w = [float(h[2][b]) for h in held]
+            cum = torch.tensor(slot_w, dtype=D64).cumsum(0)
+            if weighted:
+                draws = [min(int((cum <= v * cum[-1]).sum()), filled - 1) for v in u[b, 1:]]
+            else:
+                draws = [min(int(v * filled), filled - 1) for v in u[b, 1:]]
+            mem = [held[i] for i in [t % replay, *draws]]
+            X, Q = (torch.stack([s[k][b] for s in mem]) for k in range(2))
+            Wt = torch.stack([s[2][b] for s in mem])
+            if weighted:
+                Wt[1:] = cum[-1] / filled
             for grp in opt.param_groups:
                 grp["lr"] = 0.01 / (1 + t / 5000.0)
             opt.zero_grad()
@@ -84,6 +99,7 @@ def test_schedule_and_average_are_the_documented_steps():
             with torch.no_grad():
                 for a, p in zip(means[b], net.parameters()):
                     a.add_((1 - d) * (p - a))
+    assert sizes == [5] * 5 + [4, 3, 3, 2, 2, 2, 2] == [g.batch_at(t) for t in range(T)]
     xt = torch.rand(B, 5, 2, dtype=D64)
     for b, net in enumerate(nets):
         for p, stacked in zip(net.parameters(), g.parameters()):
@@ -97,7 +113,8 @@ def test_schedule_and_average_are_the_documented_steps():
     assert not torch.allclose(g.a2, g.p2)
 
 
-NEW = dict(hidden=(8, 5), batch=6, late_batch=3, late_after=5, average=0.9, kernel="manual")
+NEW = dict(hidden=(8, 5), batch=6, late_batch=3, late_after=5, average=0.9, average_after=4, weighted_replay=True,
+           kernel="manual")
 
 
 def test_new_settings_do_not_depend_on_B():

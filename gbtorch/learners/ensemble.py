@@ -18,14 +18,19 @@ optimizer's own rate does. Replay memory: replay * (n + m + 1) * 4 bytes per tri
 
 Issue 29, both off by default (the constructor's behaviour is the old one, so old checkpoints resume as they were):
 - `late_batch`, `late_after`: the minibatch is `batch` for a trial's first `late_after` samples (bootstrapping),
-  `late_batch` after; the schedule is a function of the sample count, the same for every trial, so it is state
-  by construction (`seen`) and nothing passes between trials.
+  then batch * late_after / (t + 1), down to `late_batch` (a step down at once stalls the learning: Adam's second
+  moments, fitted to the large batch's gradients, take ~1000 steps to follow the noisier small ones); step t's
+  draws are the first ones of the (batch,) uniforms at t. The schedule is a function of the sample count, the
+  same for every trial, so it is state by construction (`seen`) and nothing passes between trials.
 - `average`: Polyak averaging. The model that acts and is evaluated (forward, `_stacked`, exports) is an
   exponential moving average of the trained parameters, a <- a + (1 - d_t) (p - a) after every learn with
   d_t = min(average, (1 + t) / (10 + t)) (short memory while bootstrapping); the optimizer trains the raw
   parameters p (`_raw`). The averages are buffers a0, a1, ..., so checkpoints carry them. `average_after`: the
   average starts at that sample (a = p before; t above counts from there): an average lags, which costs the
   bootstrap (planar 20, 6 trials: median D^X 60 mm after 20 movements averaged from the start, 45 mm without).
+- `weighted_replay`: the minibatch's draws (all but the newest sample) pick replay slot i with probability
+  w_i / sum w (inverse CDF of the same uniforms) and each counts with the replay's mean weight, so the loss has
+  the uniform draw's expectation with less variance where weights differ.
 """
 from __future__ import annotations
 
@@ -92,8 +97,7 @@ class Ensemble(Learner):
                  input_scale: float = 0.25, lr: float = 3e-3, lr_decay: float | None = 5000.0, replay: int = 2000,
                  batch: int = 64, seed: int = 0, steps: int = 1, output_scale: float = 1.0, weight_decay: float = 0.0,
                  late_batch: int | None = None, late_after: int = 0, average: float | None = None,
-                 average_after: int = 0,
-                 dtype=torch.float32):
+                 average_after: int = 0, weighted_replay: bool = False, dtype=torch.float32):
         super().__init__(trials, in_dim, out_dim)
         if not ((late_batch is None or late_batch >= 1) and late_after >= 0 and (average is None or 0 < average < 1)
                 and average_after >= 0):
@@ -140,6 +144,7 @@ class Ensemble(Learner):
         self.register_buffer("seen", torch.zeros((), dtype=torch.long))
         self.late_batch, self.late_after = None if late_batch is None else int(late_batch), int(late_after)
         self.average, self.average_after = None if average is None else float(average), int(average_after)
+        self.weighted_replay = bool(weighted_replay)
         if self.average is not None:          # the acting model: starts equal to the trained one
             for i in range(len(self._names)):
                 self.register_buffer(f"a{i}", getattr(self, f"p{i}").detach().clone())
@@ -190,8 +195,11 @@ class Ensemble(Learner):
                                      [getattr(self, f"p{i}") for i in range(len(self._names))], 1.0 - d)
 
     def batch_at(self, t: int) -> int:
-        """The minibatch of the step after sample t (0-based): `batch`, then `late_batch` from `late_after` on."""
-        return self.batch if self.late_batch is None or t < self.late_after else self.late_batch
+        """The minibatch of the step after sample t (0-based): `batch` up to `late_after`, then falling as
+        batch * late_after / (t + 1) (the data seen grows, so the steps' draws may shrink) down to `late_batch`."""
+        if self.late_batch is None or t < self.late_after:
+            return self.batch
+        return max(min(self.late_batch, self.batch), min(self.batch, self.batch * self.late_after // (t + 1)))
 
     def gradient_step(self, x, q, w, lr) -> None:
         """Learner.gradient_step on the trained parameters, then the average follows (with `average`)."""
@@ -235,13 +243,20 @@ class Ensemble(Learner):
         object.__setattr__(self, "_train_view", True)
         try:
             for s in range(self.steps):
-                u = self._rng.uniform("ensemble/replay", t * self.steps + s, (batch,))
-                idx = (u * filled).long().clamp_max(filled - 1).to(self.rx.device)
+                u = self._rng.uniform("ensemble/replay", t * self.steps + s, (self.batch,))
+                u = (u if batch == self.batch else u[:, :batch]).to(self.rx.device)   # a schedule: the first draws
+                if self.weighted_replay:
+                    cum = self.rw[:, :filled].cumsum(1)
+                    idx = torch.searchsorted(cum, u * cum[:, -1:], right=True).clamp_max(filled - 1)
+                else:
+                    idx = (u * filled).long().clamp_max(filled - 1)
                 idx[:, 0] = slot
                 flat = (idx + base).reshape(-1)          # the same values as a gather along dim 1, one copy each
                 X = self.rx.view(B * R, self.in_dim).index_select(0, flat).view(B, batch, self.in_dim)
                 Q = self.rq.view(B * R, self.out_dim).index_select(0, flat).view(B, batch, self.out_dim)
                 W = self.rw.view(B * R).index_select(0, flat).view(B, batch)
+                if self.weighted_replay:     # drawn by weight: each draw stands for the replay's mean weight
+                    W = torch.cat([W[:, :1], (cum[:, -1:] / filled).expand(-1, batch - 1)], 1)
                 self._step(X, Q, W, batch)
         finally:
             object.__setattr__(self, "_train_view", False)
