@@ -28,7 +28,7 @@ from .errors import ConfigError, guarded
 from .evaluate import measures, quantiles
 from .flags import join_negative_values, parse_auto_goals, parse_goal_spec
 from .outputs import check_writable, write_plots
-from .plants.pose import layout_of
+from .plants.pose import layout_of, pose_deficit
 from .spec.goals import build_goals
 from .spec.plants import coords_of
 
@@ -94,7 +94,8 @@ def _measured(head: dict, plant, learner, g, source, feedback, alpha, steps, fee
         "errors": _stats(err),
         "home": {**_stats(home), "per_trial": home.tolist()},
         **({"position": {**_stats(m["pos_errors"]), "dx": _stats(m["pos"])},        # pose plants: metres
-            "angle_deg": {**_stats(m["ang_errors"]), "dx": _stats(m["ang"])}}      # and degrees (issue 25)
+            "angle_deg": {**_stats(m["ang_errors"]), "dx": _stats(m["ang"])},      # and degrees (issue 25),
+            "pose_unreachable": pose_deficit(plant.unwrapped, plant.unwrapped.coords)}   # directions it cannot move in
            if "pos" in m else {}),
         "per_goal": [{"goal": gk, "median": float(e.median()), "mean": float(e.mean()), "max": float(e.max())}
                      for gk, e in zip(g.tolist(), err.T.cpu())],
@@ -155,6 +156,8 @@ def format_table(res: dict, max_goals: int = 25) -> str:
                                               ("mean", "median", "q10", "q25", "q75", "q90", "max")) + "  angle, per-trial mean")
         lines.append(f"{'':<28}" + "".join(f"{res['angle_deg'][k]:9.3f}" for k in
                                            ("mean", "median", "q10", "q25", "q75", "q90", "max")) + "  angle, trials x goals")
+        if res["pose_unreachable"]:
+            lines.append(f"the effector cannot move its pose in: {', '.join(res['pose_unreachable'])} (pose.pose_deficit)")
     h = res["home"]
     lines += [(f"{'D^home over trials [q unit]':<28}{h['mean']:9.4f}{h['median']:9.4f}{h['q10']:9.4f}{h['q25']:9.4f}"
                f"{h['q75']:9.4f}{h['q90']:9.4f}{h['max']:9.4f}"), ""]

@@ -31,7 +31,10 @@ def build_goals(gcfg: dict, n: int, coords: str = "xyz", dtype=torch.float32, pl
         raise ConfigError("goals.orientation, goals.angle and goals.theta apply to pose coords only "
                           "(plant.coords like 'xyz+rot' or 'xy+theta')")
     if "auto" in gcfg:
-        return _auto(gcfg, plant, dtype)
+        goals = _auto(gcfg, plant, dtype)
+        if layout is not None:
+            _check_orientations(layout, goals)
+        return goals
     orientation = gcfg.get("orientation")
     if orientation is not None and orientation not in ORIENTATIONS:
         raise ConfigError(f"goals.orientation must be 'rotvec' (radians) or 'quat' (x y z w), got {orientation!r}")
@@ -72,12 +75,7 @@ def build_goals(gcfg: dict, n: int, coords: str = "xyz", dtype=torch.float32, pl
     if not torch.isfinite(goals).all():
         raise ConfigError("goals contain NaN or inf")
     if layout is not None:
-        from ..plants.pose import check_goal_orientations
-
-        try:
-            check_goal_orientations(layout, goals)
-        except ValueError as e:
-            raise ConfigError(str(e)) from None
+        _check_orientations(layout, goals)
     check = gcfg.get("check", "on")
     if check not in ("on", "off"):
         raise ConfigError(f"goals.check must be 'on' or 'off', got {check!r}")
@@ -87,6 +85,15 @@ def build_goals(gcfg: dict, n: int, coords: str = "xyz", dtype=torch.float32, pl
         except GoalSetError as e:
             raise ConfigError(str(e)) from None
     return goals
+
+
+def _check_orientations(layout, goals: torch.Tensor) -> None:
+    from ..plants.pose import check_goal_orientations
+
+    try:
+        check_goal_orientations(layout, goals)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
 
 
 def _pose_from_radians(goals: torch.Tensor, layout, orientation: str, dtype) -> torch.Tensor:
