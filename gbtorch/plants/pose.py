@@ -212,8 +212,11 @@ def pose_deficit(plant, coords: str, postures: int = 4, tol: float = 1e-6) -> li
     """The outcome directions that the effector cannot move in at home nor at `postures` random ones: for each
     missing rank of the pose Jacobian, the name of the component that dominates its left null vector ("rz":
     rotation about the reference frame's z axis)."""
+    import copy
+
     from .posture import position_jacobian
 
+    plant = copy.deepcopy(plant).double() if plant.home.dtype != torch.float64 else plant    # never the caller's
     g = torch.Generator().manual_seed(0)
     lo = torch.where(torch.isfinite(plant.lower), plant.lower, plant.home - math.pi)
     hi = torch.where(torch.isfinite(plant.upper), plant.upper, plant.home + math.pi)
