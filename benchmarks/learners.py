@@ -38,6 +38,8 @@ LEARNERS = {
     "llm-blend": {"type": "llm", "rule": "blend"},
     "poly": {"type": "poly"},
     "mlp": {"type": "mlp"},
+    # the run defaults before issue 29: batch 1024 on every step, autograd + vmap, uniform replay draws
+    "mlp-1024": {"type": "mlp", "batch": 1024, "late_batch": 1024, "kernel": "autograd", "weighted_replay": False},
     "user-net": {"type": "learners:make_net"},
 }
 ROBOTS = ["planar5", "planar20", "ur5"]

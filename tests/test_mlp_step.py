@@ -151,10 +151,22 @@ def test_new_settings_resume_bit_for_bit():
     assert moments and all(torch.equal(x, y) for x, y in moments)
 
 
+def test_late_every_steps_on_every_kth_late_sample_only():
+    g = MLP(2, 2, 3, hidden=(4,), batch=4, late_batch=2, late_after=3, late_every=3, average=0.5, kernel="manual")
+    stepped = []
+    for x, q, w in data(2, 12, dtype=torch.float32):
+        before = g.p3.clone(), g.a3.clone()     # the output bias: a gradient from the first step on
+        g.learn(x, q, w)
+        stepped.append(not torch.equal(before[0], g.p3) and not torch.equal(before[1], g.a3))
+    assert stepped == [True] * 3 + [False, False, True] * 3   # t = 0, 1, 2, then t + 1 - 3 a multiple of 3
+
+
 def test_bad_schedule_values():
     with pytest.raises(ValueError, match="late_batch"):
         MLP(1, 2, 2, late_batch=0)
     with pytest.raises(ValueError, match="average"):
         MLP(1, 2, 2, average=1.0)
+    with pytest.raises(ValueError, match="late_every"):
+        MLP(1, 2, 2, late_every=0)
     with pytest.raises(ValueError, match="kernel"):
         MLP(1, 2, 2, kernel="fast")

@@ -16,12 +16,14 @@ constant 3e-3, 8.0 mm with lr_decay 5000, 5.0 mm after 3000). The loop's eta doe
 optimizer's own rate does. Replay memory: replay * (n + m + 1) * 4 bytes per trial in float32 (planar 5 DOF:
 64 kB, 20 DOF: 184 kB at the default 2000).
 
-Issue 29, both off by default (the constructor's behaviour is the old one, so old checkpoints resume as they were):
+Issue 29, all off by default (the constructor's behaviour is the old one, so old checkpoints resume as they were):
 - `late_batch`, `late_after`: the minibatch is `batch` for a trial's first `late_after` samples (bootstrapping),
   then batch * late_after / (t + 1), down to `late_batch` (a step down at once stalls the learning: Adam's second
   moments, fitted to the large batch's gradients, take ~1000 steps to follow the noisier small ones); step t's
-  draws are the first ones of the (batch,) uniforms at t. The schedule is a function of the sample count, the
-  same for every trial, so it is state by construction (`seen`) and nothing passes between trials.
+  draws are the first ones of the (batch,) uniforms at t. `late_every` k: from `late_after` on, the steps (and
+  the average's update) follow every k-th sample only (t + 1 - late_after a multiple of k). The schedule is a
+  function of the sample count, the same for every trial, so it is state by construction (`seen`) and nothing
+  passes between trials.
 - `average`: Polyak averaging. The model that acts and is evaluated (forward, `_stacked`, exports) is an
   exponential moving average of the trained parameters, a <- a + (1 - d_t) (p - a) after every learn with
   d_t = min(average, (1 + t) / (10 + t)) (short memory while bootstrapping); the optimizer trains the raw
@@ -97,12 +99,12 @@ class Ensemble(Learner):
                  input_scale: float = 0.25, lr: float = 3e-3, lr_decay: float | None = 5000.0, replay: int = 2000,
                  batch: int = 64, seed: int = 0, steps: int = 1, output_scale: float = 1.0, weight_decay: float = 0.0,
                  late_batch: int | None = None, late_after: int = 0, average: float | None = None,
-                 average_after: int = 0, weighted_replay: bool = False, dtype=torch.float32):
+                 average_after: int = 0, weighted_replay: bool = False, late_every: int = 1, dtype=torch.float32):
         super().__init__(trials, in_dim, out_dim)
         if not ((late_batch is None or late_batch >= 1) and late_after >= 0 and (average is None or 0 < average < 1)
-                and average_after >= 0):
-            raise ValueError(f"Ensemble needs late_batch >= 1, late_after >= 0, 0 < average < 1 and average_after >= 0; "
-                             f"got {late_batch}, {late_after}, {average}, {average_after}")
+                and average_after >= 0 and late_every >= 1):
+            raise ValueError(f"Ensemble needs late_batch >= 1, late_after >= 0, 0 < average < 1, average_after >= 0 and "
+                             f"late_every >= 1; got {late_batch}, {late_after}, {average}, {average_after}, {late_every}")
         if not (input_scale > 0 and lr > 0 and replay >= 1 and batch >= 1 and steps >= 1 and output_scale > 0
                 and weight_decay >= 0):
             raise ValueError(f"Ensemble needs input_scale > 0, lr > 0, replay >= 1, batch >= 1, steps >= 1, "
@@ -144,7 +146,7 @@ class Ensemble(Learner):
         self.register_buffer("seen", torch.zeros((), dtype=torch.long))
         self.late_batch, self.late_after = None if late_batch is None else int(late_batch), int(late_after)
         self.average, self.average_after = None if average is None else float(average), int(average_after)
-        self.weighted_replay = bool(weighted_replay)
+        self.weighted_replay, self.late_every = bool(weighted_replay), int(late_every)
         if self.average is not None:          # the acting model: starts equal to the trained one
             for i in range(len(self._names)):
                 self.register_buffer(f"a{i}", getattr(self, f"p{i}").detach().clone())
@@ -238,6 +240,8 @@ class Ensemble(Learner):
         if self.lr_decay is not None:         # lr / (1 + t / lr_decay): Adam's noise floor falls as data accumulate
             opt.param_groups[0]["lr"] = self.lr / (1.0 + t / self.lr_decay)
         batch = self.batch_at(t)
+        if self.late_batch is not None and t >= self.late_after and (t + 1 - self.late_after) % self.late_every:
+            return                            # late: steps on every late_every-th sample only
         B, R = self.trials, self.replay
         base = (torch.arange(B, device=self.rx.device) * R).unsqueeze(1)
         object.__setattr__(self, "_train_view", True)

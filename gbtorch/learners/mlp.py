@@ -39,7 +39,8 @@ class MLP(Ensemble):
                  home=None, x_home=None, input_scale: float = 0.25, lr: float = 3e-3, lr_decay: float | None = 5000.0,
                  replay: int = 2000, batch: int = 64, seed: int = 0, steps: int = 1, output_scale: float = 1.0,
                  weight_decay: float = 0.0, late_batch: int | None = None, late_after: int = 0,
-                 average: float | None = None, average_after: int = 0, weighted_replay: bool = False, kernel: str = "autograd",
+                 average: float | None = None, average_after: int = 0, weighted_replay: bool = False, late_every: int = 1,
+                 kernel: str = "autograd",
                  dtype=torch.float32):
         hidden = tuple(int(h) for h in hidden)
         if activation not in ACTIVATIONS:
@@ -55,7 +56,7 @@ class MLP(Ensemble):
                          lr_decay=lr_decay, replay=replay, batch=batch, seed=seed, steps=steps,
                          output_scale=output_scale, weight_decay=weight_decay, late_batch=late_batch,
                          late_after=late_after, average=average, average_after=average_after,
-                         weighted_replay=weighted_replay, dtype=dtype)
+                         weighted_replay=weighted_replay, late_every=late_every, dtype=dtype)
 
     def _adam_options(self) -> dict:
         return {"foreach": True} if self.kernel == "manual" else {}   # the fused Adam depends on B (SIMD tails)

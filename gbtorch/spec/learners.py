@@ -111,7 +111,7 @@ class Poly:
 ENSEMBLE_KEYS = {"seed": int, "input_scale": NUM, "adam_lr": NUM, "replay": int, "batch": int, "lr_decay": NUM,
                  "steps": int, "output_scale": NUM, "weight_decay": NUM, "late_batch": int, "late_after": int,
                  "average": NUM, "average_after": int,
-                 "weighted_replay": bool}   # learners/ensemble.py
+                 "weighted_replay": bool, "late_every": int}   # learners/ensemble.py
 
 
 class Mlp:
