@@ -151,14 +151,15 @@ def test_new_settings_resume_bit_for_bit():
     assert moments and all(torch.equal(x, y) for x, y in moments)
 
 
-def test_late_every_steps_on_every_kth_late_sample_only():
+def test_late_every_steps_on_every_kth_sample_once_the_batch_is_down():
     g = MLP(2, 2, 3, hidden=(4,), batch=4, late_batch=2, late_after=3, late_every=3, average=0.5, kernel="manual")
+    assert [g.batch_at(t) for t in range(6)] == [4, 4, 4, 3, 2, 2] and g.floor_at() == 4
     stepped = []
-    for x, q, w in data(2, 12, dtype=torch.float32):
+    for x, q, w in data(2, 13, dtype=torch.float32):
         before = g.p3.clone(), g.a3.clone()     # the output bias: a gradient from the first step on
         g.learn(x, q, w)
         stepped.append(not torch.equal(before[0], g.p3) and not torch.equal(before[1], g.a3))
-    assert stepped == [True] * 3 + [False, False, True] * 3   # t = 0, 1, 2, then t + 1 - 3 a multiple of 3
+    assert stepped == [True] * 4 + [True, False, False] * 3   # t = 0 .. 3, then t - 4 a multiple of 3
 
 
 def test_bad_schedule_values():

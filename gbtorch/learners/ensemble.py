@@ -20,8 +20,9 @@ Issue 29, all off by default (the constructor's behaviour is the old one, so old
 - `late_batch`, `late_after`: the minibatch is `batch` for a trial's first `late_after` samples (bootstrapping),
   then batch * late_after / (t + 1), down to `late_batch` (a step down at once stalls the learning: Adam's second
   moments, fitted to the large batch's gradients, take ~1000 steps to follow the noisier small ones); step t's
-  draws are the first ones of the (batch,) uniforms at t. `late_every` k: from `late_after` on, the steps (and
-  the average's update) follow every k-th sample only (t + 1 - late_after a multiple of k). The schedule is a
+  draws are the first ones of the (batch,) uniforms at t. `late_every` k: once the minibatch is down to `late_batch`
+  (from sample t_f = floor_at()), the steps (and the average's update) follow every k-th sample only (t - t_f a
+  multiple of k; halving the steps earlier cost the bootstrap: planar 20, S50 25 instead of 20). The schedule is a
   function of the sample count, the same for every trial, so it is state by construction (`seen`) and nothing
   passes between trials.
 - `average`: Polyak averaging. The model that acts and is evaluated (forward, `_stacked`, exports) is an
@@ -203,6 +204,14 @@ class Ensemble(Learner):
             return self.batch
         return max(min(self.late_batch, self.batch), min(self.batch, self.batch * self.late_after // (t + 1)))
 
+    def floor_at(self) -> int | None:
+        """The first sample whose step has the schedule's floor `late_batch` (None without a schedule)."""
+        if self.late_batch is None:
+            return None
+        if self.late_batch >= self.batch:
+            return self.late_after
+        return max(self.late_after, self.batch * self.late_after // (self.late_batch + 1))
+
     def gradient_step(self, x, q, w, lr) -> None:
         """Learner.gradient_step on the trained parameters, then the average follows (with `average`)."""
         object.__setattr__(self, "_train_view", True)
@@ -240,8 +249,9 @@ class Ensemble(Learner):
         if self.lr_decay is not None:         # lr / (1 + t / lr_decay): Adam's noise floor falls as data accumulate
             opt.param_groups[0]["lr"] = self.lr / (1.0 + t / self.lr_decay)
         batch = self.batch_at(t)
-        if self.late_batch is not None and t >= self.late_after and (t + 1 - self.late_after) % self.late_every:
-            return                            # late: steps on every late_every-th sample only
+        floor = self.floor_at()
+        if floor is not None and t >= floor and (t - floor) % self.late_every:
+            return                            # at the schedule's floor: steps on every late_every-th sample only
         B, R = self.trials, self.replay
         base = (torch.arange(B, device=self.rx.device) * R).unsqueeze(1)
         object.__setattr__(self, "_train_view", True)
