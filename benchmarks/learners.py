@@ -39,7 +39,8 @@ LEARNERS = {
     "poly": {"type": "poly"},
     "mlp": {"type": "mlp"},
     # the run defaults before issue 29: batch 1024 on every step, autograd + vmap, uniform replay draws
-    "mlp-1024": {"type": "mlp", "batch": 1024, "late_batch": 1024, "kernel": "autograd", "weighted_replay": False},
+    "mlp-1024": {"type": "mlp", "batch": 1024, "late_batch": 1024, "kernel": "autograd", "weighted_replay": False,
+                 "late_every": 1, "average": 0},
     "user-net": {"type": "learners:make_net"},
 }
 ROBOTS = ["planar5", "planar20", "ur5"]

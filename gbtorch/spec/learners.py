@@ -115,18 +115,23 @@ ENSEMBLE_KEYS = {"seed": int, "input_scale": NUM, "adam_lr": NUM, "replay": int,
 
 
 class Mlp:
-    """type = "mlp": a batched MLP trained by Adam on a bounded replay. Run default minibatch 1024 (the
-    constructor's stays 64, so old checkpoints resume as they were); measured (benchmarks/learners.py, 20 trials
-    x 3000): S50 20 / 20 / 30 and D^X_3000 4.6 / 6.9 / 5.9 mm on planar 5 / 20 / UR5 (batch 64: 45 / 35 / 45,
-    5.1 / 7.5 / 4.7 mm)."""
+    """type = "mlp": a batched MLP trained by Adam on a bounded replay. Run defaults (issue 29; the constructor's
+    stay the old ones, batch 64 and nothing else, so old checkpoints resume as they were): minibatch 1024 for the
+    first 250 samples, then falling as 1024 * 250 / t to 32, steps on every second sample from there, draws by
+    weight, the hand-written kernel, and the acting model a Polyak average (0.998) from sample 2500 on. The
+    issue 11 run defaults (batch 1024 on every step) are batch = late_batch = 1024, kernel = "autograd",
+    weighted_replay = false, late_every = 1, average = 0 (0: no average); README, learners table, for both."""
 
     keys: ClassVar[dict] = {"type": str, "hidden": list, "activation": str, "kernel": str, **ENSEMBLE_KEYS}
-    DEFAULTS: ClassVar[dict] = {"batch": 1024}
+    DEFAULTS: ClassVar[dict] = {"batch": 1024, "late_after": 250, "late_batch": 32, "late_every": 2,
+                                "weighted_replay": True, "kernel": "manual", "average": 0.998, "average_after": 2500}
 
     def build(self, sec, task, dtype):
         from ..learners.mlp import MLP
 
         kw = {**self.DEFAULTS, **_given(sec, "hidden", "activation", "kernel", *ENSEMBLE_KEYS)}
+        if kw.get("average") == 0:          # [learner] average = 0: the acting model is the trained one
+            kw["average"] = None
         if "hidden" in kw:
             kw["hidden"] = tuple(int(h) for h in kw["hidden"])
         return MLP(task.trials, task.in_dim, task.out_dim, home=task.home, x_home=task.x_home, dtype=dtype, **kw)
@@ -140,9 +145,12 @@ class Net:
     def build(self, sec, task, dtype):
         from ..learners.ensemble import Ensemble
 
+        kw = _given(sec, *ENSEMBLE_KEYS)
+        if kw.get("average") == 0:
+            kw["average"] = None
         try:
             return Ensemble(sec["type"], task.trials, task.in_dim, task.out_dim, home=task.home, x_home=task.x_home,
-                            dtype=dtype, **_given(sec, *ENSEMBLE_KEYS))
+                            dtype=dtype, **kw)
         except ValueError as e:
             raise ConfigError(f"learner.type {sec['type']!r}: {e}") from None
 
