@@ -173,3 +173,22 @@ def test_mlp_run_default_minibatch_and_the_constructor_default():
     cfg["learner"]["batch"] = 32
     assert build(cfg).model.config()["batch"] == 32
     assert MLP(1, 2, 2).config()["batch"] == 64
+
+
+def test_mlp_issue29_run_defaults_and_average_zero():
+    """The issue 29 run defaults reach the MLP; the constructor's stay off (old checkpoints); average = 0 is off."""
+    from gbtorch.learners.mlp import MLP
+
+    cfg = C.load_preset(ROOT / "robots" / "planar5.toml")
+    cfg["run"]["trials"] = 1
+    cfg["learner"] = {"type": "mlp"}
+    got = build(cfg).model.config()
+    assert {k: got[k] for k in ("late_after", "late_batch", "late_every", "weighted_replay", "kernel", "average",
+                                "average_after")} == {"late_after": 250, "late_batch": 32, "late_every": 2,
+                                                      "weighted_replay": True, "kernel": "manual", "average": 0.998,
+                                                      "average_after": 2500}
+    cfg["learner"] = {"type": "mlp", "average": 0, "kernel": "autograd"}
+    model = build(cfg).model
+    assert model.average is None and model.kernel == "autograd" and "a0" not in model.state_dict()
+    old = MLP(1, 2, 2)
+    assert (old.late_batch, old.average, old.weighted_replay, old.kernel) == (None, None, False, "autograd")
