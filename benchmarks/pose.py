@@ -60,15 +60,20 @@ def pk_reference(plant, goals: torch.Tensor) -> dict:
             "angle_median_deg": float(ae.median()), "ms_per_goal": 1000 * seconds / goals.shape[0]}
 
 
-def run(name: str, trials: int, movements: int, seed: int, out: Path) -> dict:
+def run(name: str, trials: int, movements: int, seed: int, out: Path, rot_scale=None, lr=None) -> dict:
     cfg = load_preset(ROOT / "robots" / f"{name}.toml")
     cfg["run"].update(trials=trials, movements=movements, seed=seed, eval_every=max(10, movements // 60))
+    if rot_scale is not None:                      # probes beside the presets (--rot-scale, --lr)
+        cfg["plant"]["rot_scale"] = rot_scale
+    if lr is not None:
+        cfg["babbling"]["lr"] = lr
     t = time.perf_counter()
     s = T.train(cfg, out / name, quiet=True, plots=False)
     seconds = time.perf_counter() - t
     r = restore(out / name / "checkpoint.pt")
     m = measures(r.plant, r.learner, r.goals)
     q = lambda v, k: float(torch.quantile(v.double().reshape(-1), k))
+    name += "".join(f" ({k} {v})" for k, v in (("rot_scale", rot_scale), ("lr", lr)) if v is not None)
     res = {"name": name, "trials": trials, "movements": movements, "goals": int(r.goals.shape[0]),
            "rot_scale": r.plant.unwrapped.rot_scale,
            "pos_median_mm": 1000 * q(m["pos_errors"], 0.5), "pos_q90_mm": 1000 * q(m["pos_errors"], 0.9),
@@ -76,7 +81,7 @@ def run(name: str, trials: int, movements: int, seed: int, out: Path) -> dict:
            "trial_pos_median_mm": 1000 * q(m["pos"], 0.5), "trial_angle_median_deg": q(m["ang"], 0.5),
            "S50": s["S50"], "S90": s["S90"], "train_seconds": round(seconds, 1),
            "pk": pk_reference(r.plant.unwrapped, r.goals)}
-    pm, am, pq, aq = TARGETS[name]
+    pm, am, pq, aq = TARGETS[name.split()[0]]
     res["targets"] = {"pos_median_mm": pm, "angle_median_deg": am, "pos_q90_mm": pq, "angle_q90_deg": aq}
     return res
 
@@ -102,11 +107,13 @@ def main(argv=None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", help="directory for the runs (default: a temporary one)")
     ap.add_argument("--json", help="also write the results here")
+    ap.add_argument("--rot-scale", type=float, help="override plant.rot_scale (m/rad; default the preset's: 0.1 x reach)")
+    ap.add_argument("--lr", type=float, help="override babbling.lr")
     a = ap.parse_args(argv)
     out = Path(a.out or tempfile.mkdtemp(prefix="pose-bench-"))
     rows = []
     for name in a.presets:
-        rows.append(run(name, a.trials, a.movements or MOVEMENTS[name], a.seed, out))
+        rows.append(run(name, a.trials, a.movements or MOVEMENTS[name], a.seed, out, a.rot_scale, a.lr))
         print(json.dumps(rows[-1]), flush=True)
     print(table(rows))
     if a.json:
