@@ -36,7 +36,10 @@ def test_schedule_values_by_hand():
     p = OnlineParams(explore_gain=5.0, explore_from=100, explore_until=1000)
     assert [p.exploration_at(k) for k in (0, 99, 100, 550, 1000, 5000)] == [1.0, 1.0, 5.0, 3.0, 1.0, 1.0]
     assert p.exploration_at(999) == pytest.approx(1 + 4 / 900, rel=1e-15)
-    assert OnlineParams().exploration_at(500) == 1.0             # the thesis's loop: no re-exploration
+    assert OnlineParams(explore_gain=1.0).exploration_at(500) == 1.0     # the thesis's loop: no re-exploration
+    d = OnlineParams()                                                    # the default: 5 x from 100 to 1500
+    assert [d.exploration_at(k) for k in (99, 100, 800, 1500)] == [1.0, 5.0, 3.0, 1.0]
+    assert ModifiedParams(delta_psi=0.01, delta_q=0.002).exploration_at(800) == 1.0   # Algorithm 3: off
 
 
 def test_command_carries_gain_times_the_perturbation():

@@ -8,7 +8,7 @@ from .selection import SELECTORS
 
 @dataclass
 class OnlineParams:
-    """Algorithm 2's parameters; defaults are the thesis's ch. 6 values (Sec. 6.2-6.3)."""
+    """Algorithm 2's parameters; defaults are the thesis's ch. 6 values (Sec. 6.2-6.3), and re-exploration."""
 
     L: int = 25                 # samples per movement (6.3)
     p_home: float = 0.1         # probability of a homeward movement (Sec. 6.2.1)
@@ -18,11 +18,13 @@ class OnlineParams:
     sigma_delta_b: float | None = None  # walk step of b; None: = sigma_delta
     lr: float = 0.1             # learning rate eta (Sec. 6.2.3)
     goal_selection: str = "random"  # which goal next (selection.py); random: uniform, as the thesis
-    # re-exploration (issue 24; not in the thesis): E's amplitude jumps to explore_gain x at movement explore_from
-    # and falls back linearly to 1 x by explore_until (exploration_at); explore_gain = 1 is the thesis's loop
-    explore_gain: float = 1.0
+    # [choice] re-exploration (issue 24; not in the thesis): E's amplitude jumps to explore_gain x at movement
+    # explore_from and falls back linearly to 1 x by explore_until (exploration_at). 5 x from 100 to 1500: planar 5
+    # trials > 1 cm held-out 14 -> 0 of 100, S90 at m = 50 249 -> 203 (README, issue 24); explore_gain = 1 is the
+    # thesis's loop
+    explore_gain: float = 5.0
     explore_from: int = 100
-    explore_until: int = 1000
+    explore_until: int = 1500
 
     homogeneous = False         # not a field: Algorithm 2's L-step paths
 
@@ -62,6 +64,7 @@ class ModifiedParams(OnlineParams):
 
     delta_psi: float | None = None  # goal step length (7.1)
     delta_q: float | None = None    # home step length in action space (7.3)
+    explore_gain: float = 1.0       # no re-exploration: not measured on Algorithm 3 (issue 24 measured Algorithm 2)
 
     homogeneous = True
 
