@@ -60,6 +60,15 @@ def pk_reference(plant, goals: torch.Tensor) -> dict:
             "angle_median_deg": float(ae.median()), "ms_per_goal": 1000 * seconds / goals.shape[0]}
 
 
+def goal_box(plant, goals: torch.Tensor) -> dict:
+    """The goal set's position extent [mm] and largest angle from the reference [deg]."""
+    lay = plant.pose_layout
+    k = lay.npos
+    ext = float((goals[:, :k].max(0).values - goals[:, :k].min(0).values).max())
+    ang = float((goals[:, k:] / lay.scale).norm(dim=-1).max())
+    return {"goal_extent_mm": round(1000 * ext, 1), "goal_angle_deg": round(math.degrees(ang), 2)}
+
+
 def run(name: str, trials: int, movements: int, seed: int, out: Path, rot_scale=None, lr=None) -> dict:
     cfg = load_preset(ROOT / "robots" / f"{name}.toml")
     cfg["run"].update(trials=trials, movements=movements, seed=seed, eval_every=max(10, movements // 60))
@@ -75,7 +84,7 @@ def run(name: str, trials: int, movements: int, seed: int, out: Path, rot_scale=
     q = lambda v, k: float(torch.quantile(v.double().reshape(-1), k))
     name += "".join(f" ({k} {v})" for k, v in (("rot_scale", rot_scale), ("lr", lr)) if v is not None)
     res = {"name": name, "trials": trials, "movements": movements, "goals": int(r.goals.shape[0]),
-           "rot_scale": r.plant.unwrapped.rot_scale,
+           "rot_scale": r.plant.unwrapped.rot_scale, **goal_box(r.plant.unwrapped, r.goals),
            "pos_median_mm": 1000 * q(m["pos_errors"], 0.5), "pos_q90_mm": 1000 * q(m["pos_errors"], 0.9),
            "angle_median_deg": q(m["ang_errors"], 0.5), "angle_q90_deg": q(m["ang_errors"], 0.9),
            "trial_pos_median_mm": 1000 * q(m["pos"], 0.5), "trial_angle_median_deg": q(m["ang"], 0.5),
