@@ -34,9 +34,12 @@ def main(argv=None):
     ap.add_argument("--rule", default="blend", choices=["local", "gradient", "annealed", "blend"])
     ap.add_argument("--plant", default="planar", choices=["planar", "urdf"])
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--explore-gain", type=float, default=None,
+                    help="re-exploration gain (default: the run default, 5; 1: the thesis's loop, before issue 24)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
-    print(f"# {args.trials} trials per row, LLM rule={args.rule}, plant={args.plant}; S in movements (None: not "
+    gain = "run default" if args.explore_gain is None else f"{args.explore_gain:g}"
+    print(f"# {args.trials} trials per row, LLM rule={args.rule}, plant={args.plant}, explore_gain {gain}; S in movements (None: not "
           f"reached), D^X medians in m")
     head = f"{'m':>3} {'eta':>5} {'D0':>7} {'S50':>6} {'S90':>6} {'D^X@100':>8} {'D^X@1000':>8} {'last':>9} {'s':>6}  thesis"
     print(head)
@@ -44,7 +47,7 @@ def main(argv=None):
     for m in args.dofs:
         for lr in args.rates:
             total = args.movements * (3 if lr < 0.1 else 1)
-            loop = planar_loop(m, args.trials, lr, args.seed, args.plant, args.rule)
+            loop = planar_loop(m, args.trials, lr, args.seed, args.plant, args.rule, explore_gain=args.explore_gain)
             with Timer() as tm:
                 marks, curve = run_curve(loop, total)
             s50, s90 = speeds(marks, curve)

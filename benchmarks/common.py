@@ -26,15 +26,17 @@ def planar_plant(m: int, kind: str = "planar", dtype=torch.float32):
 
 
 def planar_loop(m: int, trials: int, lr: float = 0.1, seed: int = 0, kind: str = "planar", rule: str = "blend",
-                dtype=torch.float32, kernel: str = "eager") -> OnlineGoalBabbling:
+                dtype=torch.float32, kernel: str = "eager", explore_gain: float | None = None) -> OnlineGoalBabbling:
     """Ch. 6 setup: sigma by (6.14), sigma_delta = 0.1 sigma, d = 0.1, L = 25, p_home = 0.1, 5x5 goals; the LLM
-    with the run defaults (rule blend, kernel eager; speed.py passes kernel="fused" for its fused column)."""
+    with the run defaults (rule blend, kernel eager; speed.py passes kernel="fused" for its fused column);
+    explore_gain None: the run default's re-exploration (1: the thesis's loop)."""
     plant = planar_plant(m, kind, dtype)
     s = planar_sigma(m)
     llm = LocallyLinearMap(trials, 2, m, plant.home, plant.home_outcome(), radius=0.1, rule=rule, kernel=kernel,
                            dtype=dtype)
-    return OnlineGoalBabbling(plant, llm, planar_grid_goals(dtype), OnlineParams(sigma=s, sigma_delta=0.1 * s, lr=lr),
-                              seed=seed)
+    extra = {} if explore_gain is None else {"explore_gain": explore_gain}
+    return OnlineGoalBabbling(plant, llm, planar_grid_goals(dtype),
+                              OnlineParams(sigma=s, sigma_delta=0.1 * s, lr=lr, **extra), seed=seed)
 
 
 def run_curve(loop: OnlineGoalBabbling, movements: int, fine_until: int = 1000, coarse: int = 10):
