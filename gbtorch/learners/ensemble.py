@@ -25,12 +25,10 @@ Issue 29, all off by default (the constructor's behaviour is the old one, so old
   multiple of k; halving the steps earlier cost the bootstrap: planar 20, S50 25 instead of 20). The schedule is a
   function of the sample count, the same for every trial, so it is state by construction (`seen`) and nothing
   passes between trials.
-- `average`: Polyak averaging. The model that acts and is evaluated (forward, `_stacked`, exports) is an
-  exponential moving average of the trained parameters, a <- a + (1 - d_t) (p - a) after every learn with
-  d_t = min(average, (1 + t) / (10 + t)) (short memory while bootstrapping); the optimizer trains the raw
-  parameters p (`_raw`). The averages are buffers a0, a1, ..., so checkpoints carry them. `average_after`: the
-  average starts at that sample (a = p before; t above counts from there): an average lags, which costs the
-  bootstrap (planar 20, 6 trials: median D^X 60 mm after 20 movements averaged from the start, 45 mm without).
+- `average`, `average_after`: the model that acts and is evaluated (forward, `_stacked`, exports) is a moving
+  average of the trained parameters p (`_raw`, what Adam trains), a <- a + (1 - d) (p - a) after every step,
+  d = min(average, (1 + k) / (10 + k)) at k = t - average_after samples, a = p before (an average lags: from
+  the start it cost the bootstrap, planar 20: S50 40 instead of 20). Buffers a0, a1, ...: checkpoints carry them.
 - `weighted_replay`: the minibatch's draws (all but the newest sample) pick replay slot i with probability
   w_i / sum w (inverse CDF of the same uniforms) and each counts with the replay's mean weight, so the loss has
   the uniform draw's expectation with less variance where weights differ.
