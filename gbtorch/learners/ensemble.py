@@ -94,6 +94,7 @@ def _build(factory, in_dim: int, out_dim: int) -> nn.Module:
 class Ensemble(Learner):
     """B copies of a single-trial network, stacked along dim 0; see the module docstring."""
 
+    ADAM_OPTIONS: dict = {}   # noqa: RUF012 (read only) torch.optim.Adam's options; MLP's manual kernel: foreach
     def __init__(self, net, trials: int, in_dim: int, out_dim: int, home=None, x_home=None,
                  input_scale: float = 0.25, lr: float = 3e-3, lr_decay: float | None = 5000.0, replay: int = 2000,
                  batch: int = 64, seed: int = 0, steps: int = 1, output_scale: float = 1.0, weight_decay: float = 0.0,
@@ -151,7 +152,7 @@ class Ensemble(Learner):
                 self.register_buffer(f"a{i}", getattr(self, f"p{i}").detach().clone())
         object.__setattr__(self, "_train_view", False)
         object.__setattr__(self, "_opt", torch.optim.Adam(list(self.parameters()), lr=float(lr),
-                                                          weight_decay=float(weight_decay), **self._adam_options()))
+                                                          weight_decay=float(weight_decay), **self.ADAM_OPTIONS))
         object.__setattr__(self, "_rng", TrialRNG(self.seed, B, dtype=dtype))
 
     def _check_shape(self, net, dtype):
@@ -171,9 +172,6 @@ class Ensemble(Learner):
                                  "(a lambda, partial or local function has no import path)")
             cfg["net"] = path
         return cfg
-
-    def _adam_options(self) -> dict:
-        return {}
 
     def _raw(self):
         """The trained parameters (and buffers) by the network's names."""

@@ -58,7 +58,8 @@ class MLP(Ensemble):
                          late_after=late_after, average=average, average_after=average_after,
                          weighted_replay=weighted_replay, late_every=late_every, dtype=dtype)
 
-    def _adam_options(self) -> dict:
+    @property
+    def ADAM_OPTIONS(self) -> dict:    # noqa: N802
         return {"foreach": True} if self.kernel == "manual" else {}   # the fused Adam depends on B (SIMD tails)
 
     def _layers(self, params):
