@@ -36,7 +36,7 @@ def nodes(ray) -> list:
             for n in ray.nodes() if n.get("Alive") and n.get("Resources", {}).get("CPU", 0) > 0]
 
 
-def check_storage(ray, out: Path, timeout: float = 60.0) -> int:
+def check_storage(ray, out: Path, timeout: float = 120.0) -> int:
     """Fail in one line naming a node that does not see `out` at the same path (cells write there); returns
     the number of nodes checked. One task pinned to each node (NodeAffinitySchedulingStrategy, soft=False)
     writes a probe file that this process must then read back."""
