@@ -16,6 +16,27 @@ from gbtorch.plants import PlanarArm, UrdfPlant
 URDF = Path(__file__).resolve().parents[1] / "urdf"
 
 
+def pk_ik_solver(plant, **options):
+    """pytorch-kinematics' PseudoInverseIK on a UrdfPlant's chain, started at home (limits clamped to +-10 rad, 200
+    iterations, `options` passed on): returns (ik, to_q), to_q mapping ik's solutions (K, n) to (K, m) float64
+    postures in the plant's joint order (the model-based reference of sim.py and pose.py)."""
+    import pytorch_kinematics as pk
+
+    chain = pk.build_serial_chain_from_urdf(plant._kin_text, plant.ee_link).to(dtype=torch.float64)
+    names = chain.get_joint_parameter_names()
+    idx = [plant.joints.index(n) for n in names]
+    home = torch.tensor([plant.joint_home[i] for i in idx], dtype=torch.float64)
+    lim = torch.tensor([[plant.joint_lower[i], plant.joint_upper[i]] for i in idx], dtype=torch.float64).clamp(-10, 10)
+    ik = pk.PseudoInverseIK(chain, retry_configs=home[None], joint_limits=lim, max_iterations=200,
+                            early_stopping_any_converged=True, **options)
+
+    def to_q(sol: torch.Tensor) -> torch.Tensor:
+        q = plant.home.double().repeat(sol.shape[0], 1)
+        q[:, idx] = sol.double()
+        return q
+    return ik, to_q
+
+
 def planar_plant(m: int, kind: str = "planar", dtype=torch.float32):
     """The closed-form arm or the committed URDF through the fused FK."""
     if kind == "planar":

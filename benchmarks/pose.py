@@ -17,6 +17,7 @@ import argparse
 import copy
 import json
 import math
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -29,6 +30,9 @@ from gbtorch.config import load_preset
 from gbtorch.evaluate import measures
 from gbtorch.plants import pose
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import pk_ik_solver  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 MOVEMENTS = {"planar5_pose": 3000, "ur5_pose": 10000, "panda_pose": 10000}
 TARGETS = {"planar5_pose": (3.0, 1.0, None, None), "ur5_pose": (5.0, 1.0, 10.0, 2.0), "panda_pose": (5.0, 1.0, 10.0, 2.0)}
@@ -38,20 +42,12 @@ def pk_reference(plant, goals: torch.Tensor) -> dict:
     """PseudoInverseIK on the plant's chain for the full goal poses, from home: success rate, errors, time/goal."""
     import pytorch_kinematics as pk
 
-    chain = pk.build_serial_chain_from_urdf(plant._kin_text, plant.ee_link).to(dtype=torch.float64)
-    names = chain.get_joint_parameter_names()
-    home = torch.tensor([plant.joint_home[plant.joints.index(n)] for n in names], dtype=torch.float64)
-    lim = torch.tensor([[plant.joint_lower[plant.joints.index(n)], plant.joint_upper[plant.joints.index(n)]]
-                        for n in names], dtype=torch.float64).clamp(-10, 10)
-    ik = pk.PseudoInverseIK(chain, retry_configs=home[None], joint_limits=lim, max_iterations=200,
-                            early_stopping_any_converged=True)
+    ik, to_q = pk_ik_solver(plant)
     pos, rot = pose.frames_of(plant, goals)
     t = time.perf_counter()
     sol = ik.solve(pk.Transform3d(pos=pos, rot=rot, dtype=torch.float64)).solutions[:, 0]
     seconds = time.perf_counter() - t
-    q = plant.home.double().repeat(goals.shape[0], 1)
-    for i, n in enumerate(names):
-        q[:, plant.joints.index(n)] = sol[:, i]
+    q = to_q(sol)
     p64 = copy.deepcopy(plant).double()
     x = p64(p64.from_joint(q))
     pe, ae = pose.pose_errors(p64.pose_layout, x, goals.double())

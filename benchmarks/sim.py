@@ -37,6 +37,9 @@ from gbtorch.evaluate import measures  # noqa: E402
 from gbtorch.spec.build import build, spec_of  # noqa: E402
 from gbtorch.spec.plants import PLANTS, build_section  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import pk_ik_solver  # noqa: E402
+
 PRESETS = ["ur5_mujoco", "so101_mujoco", "panda_mujoco"]
 
 
@@ -54,19 +57,10 @@ def pk_ik(plant, goals: torch.Tensor) -> torch.Tensor:
     """PseudoInverseIK on plant's chain, position only, started at home: (K, m) joint solutions."""
     import pytorch_kinematics as pk
 
-    chain = pk.build_serial_chain_from_urdf(plant._kin_text, plant.ee_link).to(dtype=torch.float64)
-    names = chain.get_joint_parameter_names()
-    home = torch.tensor([plant.joint_home[plant.joints.index(n)] for n in names], dtype=torch.float64)
-    lim = torch.tensor([[plant.joint_lower[plant.joints.index(n)], plant.joint_upper[plant.joints.index(n)]]
-                        for n in names], dtype=torch.float64).clamp(-10, 10)
-    ik = pk.PseudoInverseIK(chain, retry_configs=home[None], joint_limits=lim, max_iterations=200,
-                            pos_tolerance=1e-5, rot_tolerance=1e9, orientation_weight=0.0, early_stopping_any_converged=True)
+    ik, to_q = pk_ik_solver(plant, pos_tolerance=1e-5, rot_tolerance=1e9, orientation_weight=0.0)
     full = torch.zeros(goals.shape[0], 3, dtype=torch.float64)
     full[:, ["xyz".index(c) for c in plant.coords]] = goals.double()
-    sol = ik.solve(pk.Transform3d(pos=full, dtype=torch.float64)).solutions[:, 0]
-    q = plant.home.double().repeat(goals.shape[0], 1)
-    for i, n in enumerate(names):
-        q[:, plant.joints.index(n)] = sol[:, i]
+    q = to_q(ik.solve(pk.Transform3d(pos=full, dtype=torch.float64)).solutions[:, 0])
     return plant.from_joint(q.to(plant.home.dtype))
 
 
