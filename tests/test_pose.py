@@ -185,6 +185,16 @@ def test_pose_run_writes_units_and_resumes_bit_identical(tmp_path):
     sj = json.loads((part / "summary.json").read_text())
     assert {k: v for k, v in sj.items() if k not in ("seconds", "interrupted")} == \
         {k: v for k, v in s.items() if k not in ("seconds", "interrupted")}
+    # the sweep report of a pose cell: position and angle columns from summary.json (a position-only sweep has none)
+    from gbtorch.sweep import cell as sweep_cell
+    from gbtorch.sweep import report
+    spec = {"grid": {}, "at": [], "seeds": [0]}
+    row = sweep_cell.cell_row(spec, {}, full)
+    assert [row[k] for k in report.POSE_COLS] == [s[k] for k in report.POSE_COLS]
+    assert set(report.POSE_COLS) <= set(report.columns(spec, [row]))
+    assert not set(report.POSE_COLS) & set(report.columns(spec, [{"dx_final_median": 0.1}]))
+    table = report.format_table([row], spec)
+    assert "angle final [deg]" in table and f"{1000 * s['pos_final_median']:.2f}" in table
 
 
 def test_pose_eval_table_and_frames_figure(tmp_path):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from .. import config as C
 from .cluster import here
-from .report import QNAMES, QS
+from .report import POSE_COLS, QNAMES, QS
 from .spec import REPO, _fmt, cell_config, cell_id
 
 
@@ -66,6 +66,7 @@ def cell_row(spec: dict, cell: dict, cell_dir: Path) -> dict:
             row[f"dx{r}_{qn}"] = hit[-1][f"dx_{qn}"] if ok else None
     row["dx_final_median"] = summary["dx_final_median"]
     row["dx_final_mean"] = summary["dx_final_mean"]
+    row.update({k: summary[k] for k in POSE_COLS if summary.get(k) is not None})     # pose runs (issue 25)
     row["home_final_median"] = rows[-1]["home_median"]
     row["units_final_median"] = float(torch.as_tensor(count).float().median()) if count is not None else None
     row["seconds"] = summary["seconds"]

@@ -14,16 +14,25 @@ QNAMES = ("q10", "q25", "median", "q75", "q90")
 RUN_COLS = ("node_id", "node_host", "attempts", "resumed_from")
 
 
-def columns(spec: dict) -> list:
+# pose runs (issue 25): position [m] and geodesic angle [deg] at the end, from summary.json; only in a sweep that
+# has a pose cell, so the columns of position-only sweeps stay as they were
+POSE_COLS = ("pos_final_median", "pos_final_q90", "angle_deg_final_median", "angle_deg_final_q90")
+
+
+def pose_columns(rows: list) -> list:
+    return [c for c in POSE_COLS if any(r.get(c) is not None for r in rows)]
+
+
+def columns(spec: dict, rows: list = ()) -> list:
     cols = ["cell", *spec["grid"], "seed", "m", "lr", "trials", "movements", "S10", "S25", "S50", "S75", "S90",
             "dx0_median"]
     cols += [f"dx{r}_{q}" for r in spec["at"] for q in QNAMES]
-    return cols + ["dx_final_median", "dx_final_mean", "home_final_median", "units_final_median", "seconds",
-                   "samples_per_s", "error", *RUN_COLS]
+    return cols + ["dx_final_median", "dx_final_mean", *pose_columns(rows), "home_final_median", "units_final_median",
+                   "seconds", "samples_per_s", "error", *RUN_COLS]
 
 
 def write_csv(path: Path, rows: list, spec: dict) -> None:
-    cols = columns(spec)
+    cols = columns(spec, rows)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", newline="") as f:
         w = csv.writer(f)
@@ -36,7 +45,9 @@ def write_csv(path: Path, rows: list, spec: dict) -> None:
 def format_table(rows: list, spec: dict) -> str:
     keys = [*spec["grid"], "seed"] if len(spec["seeds"]) > 1 else list(spec["grid"])
     r0 = [r for r in spec["at"]]
-    head = [*keys, "m", "S10", "S50", "S90", *[f"D^X@{r}" for r in r0], "D^X final", "D^home", "s", "samples/s"]
+    pose = bool(pose_columns(rows))
+    head = [*keys, "m", "S10", "S50", "S90", *[f"D^X@{r}" for r in r0], "D^X final",
+            *(["pos final [mm]", "angle final [deg]"] if pose else []), "D^home", "s", "samples/s"]
     lines = []
     for r in rows:
         vals = [_fmt(r.get(k)) for k in keys] + [r.get("m")]
@@ -44,8 +55,11 @@ def format_table(rows: list, spec: dict) -> str:
             lines.append(vals + ["error: " + r["error"]])
             continue
         f = (lambda v: "" if v is None else f"{v:.4f}")
+        g = (lambda v, k: "" if v is None else f"{k * v:.2f}")
         vals += [r.get("S10"), r.get("S50"), r.get("S90"), *[f(r.get(f"dx{a}_median")) for a in r0],
-                 f(r.get("dx_final_median")), f(r.get("home_final_median")), r.get("seconds"), r.get("samples_per_s")]
+                 f(r.get("dx_final_median")),
+                 *([g(r.get("pos_final_median"), 1000), g(r.get("angle_deg_final_median"), 1)] if pose else []),
+                 f(r.get("home_final_median")), r.get("seconds"), r.get("samples_per_s")]
         lines.append(["-" if v is None else v for v in vals])
     table = [head] + [[str(v) for v in ln] for ln in lines]
     w = [max(len(t[i]) for t in table if i < len(t)) for i in range(len(head))]
