@@ -184,7 +184,7 @@ def test_mlp_issue29_run_defaults_and_average_zero():
     cfg["learner"] = {"type": "mlp"}
     got = build(cfg).model.config()
     assert {k: got[k] for k in ("late_after", "late_batch", "late_every", "weighted_replay", "kernel", "average",
-                                "average_after")} == {"late_after": 250, "late_batch": 32, "late_every": 2,
+                                "average_after")} == {"late_after": 625, "late_batch": 32, "late_every": 2,
                                                       "weighted_replay": True, "kernel": "manual", "average": 0.998,
                                                       "average_after": 2500}
     cfg["learner"] = {"type": "mlp", "average": 0, "kernel": "autograd"}

@@ -117,15 +117,16 @@ ENSEMBLE_KEYS = {"seed": int, "input_scale": NUM, "adam_lr": NUM, "replay": int,
 class Mlp:
     """type = "mlp": a batched MLP trained by Adam on a bounded replay. Run defaults (issue 29; the constructor's
     stay the old ones, batch 64 and nothing else, so old checkpoints resume as they were): minibatch 1024 for the
-    first 250 samples, then falling as 1024 * 250 / t to 32, steps on every second sample from there, draws by
+    first 625 samples, then falling as 1024 * 625 / t to 32, steps on every second sample from there, draws by
     weight, the hand-written kernel, and the acting model a Polyak average (0.998) from sample 2500 on. The
     issue 11 run defaults (batch 1024 on every step) are batch = late_batch = 1024, kernel = "autograd",
     weighted_replay = false, late_every = 1, average = 0 (0: no average). Measured (benchmarks/learners.py, 20
-    trials x 3000, 2026-12-19): S50 25 / 20 / 20 (planar 5 / 20 / 50 at 500), D^X_3000 3.6 / 5.6 mm on planar 5 /
-    20, 19x the issue 11 settings' trial-samples/s on planar 20; README, "The MLP at a fraction of its cost"."""
+    trials x 3000, 2026-12-19): S50 20 / 20 (planar 5 / 20), D^X_3000 3.4 / 4.8 mm, 16-30x the issue 11 settings'
+    trial-samples/s (late_after 250 was faster but missed: S50 25 on planar 5, 5.6 mm on planar 20); README,
+    "The MLP at a fraction of its cost"."""
 
     keys: ClassVar[dict] = {"type": str, "hidden": list, "activation": str, "kernel": str, **ENSEMBLE_KEYS}
-    DEFAULTS: ClassVar[dict] = {"batch": 1024, "late_after": 250, "late_batch": 32, "late_every": 2,
+    DEFAULTS: ClassVar[dict] = {"batch": 1024, "late_after": 625, "late_batch": 32, "late_every": 2,
                                 "weighted_replay": True, "kernel": "manual", "average": 0.998, "average_after": 2500}
 
     def build(self, sec, task, dtype):
