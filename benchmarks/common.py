@@ -1,6 +1,7 @@
 """Shared helpers for the benchmarks: build a planar-arm experiment and run it with evaluation."""
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -14,6 +15,20 @@ from gbtorch.learners.llm import LocallyLinearMap
 from gbtorch.plants import PlanarArm, UrdfPlant
 
 URDF = Path(__file__).resolve().parents[1] / "urdf"
+
+
+def parse_set(items) -> dict:
+    """--set values: ['replay=10000', 'hidden=[128,128]', 'activation=relu'] -> {key: JSON value, else the string}."""
+    out = {}
+    for item in items or []:
+        key, sep, val = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--set {item!r}: expected KEY=VALUE")
+        try:
+            out[key] = json.loads(val)
+        except json.JSONDecodeError:
+            out[key] = val
+    return out
 
 
 def pk_ik_solver(plant, **options):

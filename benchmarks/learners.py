@@ -26,6 +26,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from common import parse_set  # noqa: E402
+
 from gbtorch import config as C  # noqa: E402
 from gbtorch.babbling.online import LearnerDiverged, make_loop  # noqa: E402
 from gbtorch.evaluate import bootstrap_speed, measures  # noqa: E402
@@ -45,20 +47,6 @@ LEARNERS = {
 }
 ROBOTS = ["planar5", "planar20", "ur5"]
 EXTRA_ROBOTS = ["planar50"]
-
-
-def parse_set(items) -> dict:
-    """['replay=10000', 'hidden=[128,128]', 'activation=relu'] -> learner keys (JSON values, else strings)."""
-    out = {}
-    for item in items or []:
-        key, sep, val = item.partition("=")
-        if not sep:
-            raise SystemExit(f"--set {item!r}: expected KEY=VALUE")
-        try:
-            out[key] = json.loads(val)
-        except json.JSONDecodeError:
-            out[key] = val
-    return out
 
 
 def make_net(n, m):

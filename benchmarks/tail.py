@@ -45,6 +45,9 @@ from gbtorch.babbling.online import make_loop  # noqa: E402
 from gbtorch.babbling.perturbation import LinearPerturbation  # noqa: E402
 from gbtorch.evaluate import measures  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import parse_set  # noqa: E402
+
 BINS_MM = (0, 1, 2, 3, 4, 5, 7.5, 10, 15, 20, 30, 50, float("inf"))
 RINGS = (0.0, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 10.0)        # distance of a goal from the base, m
 
@@ -360,7 +363,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     results, summary = [], {}
-    sets = {k: float(v) for k, v in (kv.split("=", 1) for kv in a.set)}
+    sets = parse_set(a.set)
     variants = [(None, None)] + ([(None, sets)] if sets else []) + \
         ([(tuple(a.stall_explore), None)] if a.stall_explore else [])
     for name in a.configs:
@@ -369,7 +372,7 @@ def main(argv=None) -> int:
             if st is not None:
                 res["name"] = f"{name} stall-explore {st[0]:g} {st[1]:g}"
             if over:
-                res["name"] = f"{name} " + " ".join(f"{k}={v:g}" for k, v in over.items())
+                res["name"] = f"{name} " + " ".join(f"{k}={v}" for k, v in over.items())
             summary[res["name"]] = {"histogram": histogram(res), **diagnose(res, a.worst)}
             results.append(res)
             del res["rec"]                                 # the per-sample records: not kept past the tables
