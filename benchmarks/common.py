@@ -11,6 +11,7 @@ from gbtorch.babbling.goals import planar_grid_goals
 from gbtorch.babbling.online import OnlineGoalBabbling, OnlineParams
 from gbtorch.babbling.perturbation import planar_sigma
 from gbtorch.evaluate import bootstrap_speed, measures
+from gbtorch.learners import llm_fused
 from gbtorch.learners.llm import LocallyLinearMap
 from gbtorch.plants import PlanarArm, UrdfPlant
 
@@ -62,12 +63,13 @@ def planar_plant(m: int, kind: str = "planar", dtype=torch.float32):
 
 
 def planar_loop(m: int, trials: int, lr: float = 0.1, seed: int = 0, kind: str = "planar", rule: str = "blend",
-                dtype=torch.float32, kernel: str = "eager", explore_gain: float | None = None) -> OnlineGoalBabbling:
+                dtype=torch.float32, kernel: str | None = None, explore_gain: float | None = None) -> OnlineGoalBabbling:
     """Ch. 6 setup: sigma by (6.14), sigma_delta = 0.1 sigma, d = 0.1, L = 25, p_home = 0.1, 5x5 goals; the LLM
-    with the run defaults (rule blend, kernel eager; speed.py passes kernel="fused" for its fused column);
+    with the run defaults (rule blend; kernel None: fused with numba, else eager, as gbtorch.spec.learners);
     explore_gain None: the run default's re-exploration (1: the thesis's loop)."""
     plant = planar_plant(m, kind, dtype)
     s = planar_sigma(m)
+    kernel = kernel or ("fused" if llm_fused.AVAILABLE else "eager")
     llm = LocallyLinearMap(trials, 2, m, plant.home, plant.home_outcome(), radius=0.1, rule=rule, kernel=kernel,
                            dtype=dtype)
     extra = {} if explore_gain is None else {"explore_gain": explore_gain}

@@ -1,12 +1,13 @@
 """Loop and plant speed against the NumPy reference (issue 13), as ratios measured in the same run.
 
     python benchmarks/speed.py [--dofs 5 20 50] [--batches 1 100 1000] [--seconds 2] [--no-presets] [--compile]
-    python benchmarks/speed.py --memory [--compile] [--kernel eager]   # peak RSS at B = 1000, m = 50, 1000 movements
-    python benchmarks/speed.py --breakdown     # per-sample microseconds: forward, learning step, rest of the loop
+    python benchmarks/speed.py --memory [--compile] [--kernel eager] [--explore-gain 1]   # peak RSS, B = 1000, m = 50
+    python benchmarks/speed.py --breakdown     # per-sample microseconds: forward, learn, plant, normals, the rest
 
 Table 1, the whole Algorithm 2 loop (LLM, one learning step per sample) on the closed-form planar arm and
-on the committed URDF through the fused FK, in trial-samples/s, with the LLM's fused kernel (llm_fused.py, opt-in:
-the default stays eager) and, column "eager", the URDF loop with the eager kernel; next to the NumPy reference
+on the committed URDF through the fused FK, in trial-samples/s, with the LLM's fused kernel (the run default with
+numba: the sample in two numba passes, babbling/fused.py + llm_fused.py) and, column "eager", the URDF loop with
+the eager kernel; next to the NumPy reference
 (benchmarks/reference.py: one trial, float64, the same formulas) at the same m, and the ratio URDF / NumPy
 with the issue's target (issues 13, 28; B = 1, m = 20: >= 1; B = 100: >= 50; B = 1000: >= 150). Column "limit":
 the cache-resident limit, one read + write of every used parameter (W, o) of every trial per sample in numba
@@ -173,11 +174,11 @@ def step_table(dofs, batches, seconds, presets):
 
 
 def memory(movements: int = 1000, B: int = 1000, m: int = 50, every: int = 25, compiled: bool = False,
-           rule: str = "blend", kernel: str = "fused") -> None:
+           rule: str = "blend", kernel: str = "fused", explore_gain: float | None = None) -> None:
     """Peak resident set size (getrusage) of a fresh process while B trials at m DOF (URDF) run `movements`
     movements; printed every `every` movements, so a run cut short still tells how far it got."""
     t0 = time.perf_counter()
-    loop = planar_loop(m, B, kind="urdf", rule=rule, kernel=kernel)
+    loop = planar_loop(m, B, kind="urdf", rule=rule, kernel=kernel, explore_gain=explore_gain)
     if compiled:
         from gbtorch.babbling.compiled import compile_loop
 
@@ -186,14 +187,19 @@ def memory(movements: int = 1000, B: int = 1000, m: int = 50, every: int = 25, c
         loop.run_movements(min(every, movements - loop.movements))
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024          # KiB on Linux
         units = loop.learner.count
-        print(f"# B = {B}, m = {m}, kernel {kernel}, {loop.movements} movements: peak RSS {peak:,.0f} MiB, "
-              f"{time.perf_counter() - t0:,.0f} s, units per trial {int(units.min())}-{int(units.max())} "
+        print(f"# B = {B}, m = {m}, kernel {kernel}, explore_gain {loop.params.explore_gain:g}, {loop.movements} "
+              f"movements: peak RSS {peak:,.0f} MiB, {time.perf_counter() - t0:,.0f} s, "
+              f"units per trial {int(units.min())}-{int(units.max())} "
               f"(capacity {loop.learner.capacity})", flush=True)
 
 
 def breakdown(m: int = 20, batches=(1, 100, 1000)) -> None:
-    """Where a sample's CPU time goes (URDF loop, one thread): the whole sample, the LLM's forward and learning
-    step timed alone on the loop's state (w = 0, state restored), and the rest of the loop, per kernel."""
+    """Where a sample's CPU time goes (URDF loop, one thread): the whole sample, then timed alone on the loop's
+    state: the LLM's forward and learning step (w = 0, state restored), the plant's step and the walk's normals
+    (one chunk of the TrialRNG stream per CHUNK samples, amortised); "rest" is what the sample spends besides
+    (weights, path, walk, glue; with the fused kernel the sample's two kernels replace forward + learn + most of it)."""
+    from gbtorch.rng import CHUNK
+
     def us(fn, n):
         for _ in range(10):
             fn()
@@ -203,7 +209,7 @@ def breakdown(m: int = 20, batches=(1, 100, 1000)) -> None:
         return (time.process_time() - t0) / n * 1e6
 
     print(f"# m = {m}, CPU microseconds per sample\n{'B':>5} {'kernel':>6} {'sample':>8} {'forward':>8} {'learn':>8} "
-          f"{'rest':>8} {'units':>5}")
+          f"{'plant':>8} {'normals':>8} {'rest':>8} {'units':>5}")
     for B in batches:
         for kernel in ("fused", "eager"):
             loop, n = planar_loop(m, B, kind="urdf", kernel=kernel), 400 if B < 1000 else 40
@@ -215,7 +221,12 @@ def breakdown(m: int = 20, batches=(1, 100, 1000)) -> None:
                 fwd = us(lambda g=g, x=x: g(x), n)
                 learn = us(lambda g=g, x=x, q=q, w=w: g.learn(x, q, w, 0.1), n)
                 g.load_state_dict(state)
-            print(f"{B:>5} {kernel:>6} {sample:8.0f} {fwd:8.0f} {learn:8.0f} {sample - fwd - learn:8.0f} "
+                plant = us(lambda lp=loop, q=q: lp.plant.step(q), n)
+                rng, shape = loop.rng, (loop.perturbation.m, loop.perturbation.n + 1)
+                normals = us(lambda r=rng, s=shape: r._block("perturbation/walk", "normal", 0, s, CHUNK), max(4, n // 20))
+                normals /= CHUNK
+            rest = sample - fwd - learn - plant - normals
+            print(f"{B:>5} {kernel:>6} {sample:8.0f} {fwd:8.0f} {learn:8.0f} {plant:8.0f} {normals:8.0f} {rest:8.0f} "
                   f"{int(g.count.max()):>5}", flush=True)
 
 
@@ -230,11 +241,13 @@ def main(argv=None):
     ap.add_argument("--rule", default="blend", help="the LLM rule of every loop and of the NumPy reference (default: "
                     "the run default, blend)")
     ap.add_argument("--breakdown", action="store_true", help="only where a sample's time goes (m = 20, both kernels)")
-    ap.add_argument("--kernel", default="fused", help="the LLM kernel of the --memory run (default: fused; the run default is eager)")
+    ap.add_argument("--kernel", default="fused", help="the LLM kernel of the --memory run (default: fused, the run default with numba)")
+    ap.add_argument("--explore-gain", type=float, default=None, help="the --memory run's re-exploration gain (default: "
+                    "the run default, 5; 1: the loop the 559 MiB of 2026-12-15 were measured on, before issue 24)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     if args.memory:
-        return memory(compiled=args.compile, rule=args.rule, kernel=args.kernel)
+        return memory(compiled=args.compile, rule=args.rule, kernel=args.kernel, explore_gain=args.explore_gain)
     if args.breakdown:
         return breakdown()
     loop_table(args.dofs, args.batches, args.seconds, args.compile, args.rule)

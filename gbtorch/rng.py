@@ -67,6 +67,7 @@ class TrialRNG:
         c, off = divmod(int(t), CHUNK)
         hit = self._cache.get(key)
         if hit is None or hit[0] != c:
+            hit = self._cache[key] = None        # the old block goes first: two at once would double the peak memory
             hit = (c, self._block(stream, kind, c, shape, CHUNK))
             self._cache[key] = hit
         return hit[1], off

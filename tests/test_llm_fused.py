@@ -6,6 +6,8 @@ the largest relative difference measured 3.6e-6 over the rules and rates below, 
 N-point forward; B-independence and resume bit for bit; the fallback without numba; `[learner] kernel`, with
 "eager" the default (old checkpoints and configs); and the eager forward's chunking.
 """
+import warnings
+
 import pytest
 import torch
 
@@ -126,9 +128,15 @@ def test_without_numba_the_fused_kernel_is_the_eager_path(monkeypatch):
             assert torch.equal(got, want)
 
 
-def test_the_kernel_key_builds_fused_and_records_without_it_stay_eager():
+def test_the_run_default_is_fused_with_numba_and_records_without_the_key_stay_eager(monkeypatch):
     task = task_for(PlanarArm(3), 2)
-    assert LEARNERS["llm"].build({}, task, torch.float32).kernel == "eager"         # the default
+    assert LEARNERS["llm"].build({}, task, torch.float32).kernel == ("fused" if llm_fused.AVAILABLE else "eager")
+    assert LEARNERS["llm"].build({"kernel": "eager"}, task, torch.float32).kernel == "eager"
+    with monkeypatch.context() as mp:                                   # no numba: eager, and no warning
+        mp.setattr(llm_fused, "AVAILABLE", False)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            assert LEARNERS["llm"].build({}, task, torch.float32).kernel == "eager"
     built = LEARNERS["llm"].build({"kernel": "fused"}, task, torch.float32)
     assert built.kernel == "fused" and record(built)["args"]["kernel"] == "fused"
     assert from_record(record(built)).kernel == "fused"                  # its checkpoint resumes fused

@@ -17,6 +17,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import reference as ref  # noqa: E402
 
+from gbtorch.babbling import fused  # noqa: E402
 from gbtorch.babbling.epochs import epoch_goal_babbling, height_task, make_polynomial, planar_task  # noqa: E402
 from gbtorch.babbling.goals import bha_goal_grid, planar_grid_goals  # noqa: E402
 from gbtorch.babbling.online import ModifiedParams, OnlineGoalBabbling, OnlineParams, make_loop  # noqa: E402
@@ -72,10 +73,23 @@ def trace_gbtorch(loop, learner, samples):
         return q, x
 
     def recording_learn(x, q, w, lr):
-        cur.update(x_learn=x.clone(), w=w.clone())
+        cur.update(x_learn=x.clone(), w=w.clone(), path="learner.learn")
         learn(x, q, w, lr)
 
+    def recording_fused(*args):                      # babbling/fused.py's sample: the LLM step inside its kernel
+        res = fused_learn(*args)
+        cur.update(x_learn=torch.from_numpy(args[19].copy()), w=torch.from_numpy(args[22].copy()), path="fused")
+        return res
+
     loop.plant.step, learner.learn = step, recording_learn
+    fused_learn, fused.learn = fused.learn, recording_fused
+    try:
+        return _trace(loop, learner, samples, cur, out)
+    finally:
+        fused.learn = fused_learn
+
+
+def _trace(loop, learner, samples, cur, out):
     for _ in range(samples):
         loop.sample()
         ab = loop.perturbation.ab
@@ -146,6 +160,8 @@ def alg2_case(trials, rule, sigma_b, lr=0.1, kernel="eager"):
 def test_algorithm2_matches_reference_sample_by_sample(trials, rule, lr, sigma_b, kernel):
     plant, p, goals, loop, llm = alg2_case(trials, rule, sigma_b, lr, kernel)
     gb = trace_gbtorch(loop, llm, ALG2_SAMPLES)
+    # the fused kernel runs the whole sample (babbling/fused.py) wherever numba is installed
+    assert {s["path"] for s in gb} == {"fused" if kernel == "fused" else "learner.learn"}
     q_home, x_home = plant.home.numpy(), plant.home_outcome().numpy()
     for b, tid in enumerate(trials):
         def run(g, samples, record):

@@ -8,11 +8,14 @@ goal-directed movement the next goes home with probability p_home; after home, t
 starts from x_home. The goal selector (`params.goal_selection`, selection.py; uniform as the thesis by
 default) picks the end-points. Paths live in the observed coordinates; a learner in internal
 coordinates maps them itself. Algorithm 3 (ModifiedParams, e.g. `OnlineParams.bha()`): modified.py.
+With the LLM's fused kernel (the run default with numba) a sample runs as two numba passes around the
+plant (fused.py), the same formulas.
 """
 from __future__ import annotations
 
 import torch
 
+from . import fused
 from .loop import GoalBabblingLoop, LearnerDiverged
 from .modified import ModifiedGoalBabbling
 from .params import ModifiedParams, OnlineParams, params_from_dict
@@ -45,6 +48,8 @@ class OnlineGoalBabbling(GoalBabblingLoop):
         self.x_end = self._draw_goals(self.goal_directed, self.x_start)
 
     def _sample(self) -> None:
+        if fused.usable(self):                           # the LLM's fused kernel: the same sample in two numba passes
+            return fused.sample(self)
         L = self.params.L
         frac = (self.t % L + 1) / L                       # lock-step: l / L is the same for every trial
         # (6.3) as torch.lerp, exact at both ends: a goal drawn twice gives a zero intended step (w_dir = 1),

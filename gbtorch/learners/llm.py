@@ -26,9 +26,10 @@ depend on B (batched matmuls pick B-dependent kernels). Capacity K doubles when 
 
 Speed (issue 13): the one-point path (`forward` on (B, n), `grow`, `update`) uses cached derived tensors and a
 reused scratch tensor; every unit is updated on every sample (top-k would change the reference-held numbers).
-`kernel="fused"` (issue 28; `[learner] kernel = "fused"`; the default "eager" keeps old checkpoints and
-configs as they were) runs `learn` and no-grad CPU `forward` through the numba kernels of llm_fused.py: the
-same formulas in one pass over each trial's parameters per sample.
+`kernel="fused"` (issue 28; the run default with numba, gbtorch.spec.learners; the constructor's default "eager"
+keeps old checkpoints as they were) runs `learn` and no-grad CPU `forward` through the numba kernels of
+llm_fused.py: the same formulas in one pass over each trial's parameters per sample (and Algorithm 2's whole
+sample through babbling/fused.py).
 """
 from __future__ import annotations
 
@@ -194,6 +195,7 @@ class LocallyLinearMap(Learner):
                                "raise max_units or the radius")
         K = self.capacity
         pad = min(max(need, 2 * K), self.max_units) - K
+        self._cache.clear()            # views of the old tensors (llm_fused) would keep them alive through the copy
         B, m, n = self.trials, self.out_dim, self.in_dim
         with torch.no_grad():
             self.prototypes = torch.cat((self.prototypes, self.prototypes.new_full((B, pad, n), FAR)), 1)

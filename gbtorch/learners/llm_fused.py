@@ -262,6 +262,25 @@ def forward_points(llm, x: torch.Tensor) -> torch.Tensor:
     return torch.from_numpy(out).reshape(*shape[:-1], llm.out_dim)
 
 
+def rates(llm, lr) -> np.ndarray:
+    """The learning rate per trial (B,) in the parameters' dtype, from a float (cached) or a tensor."""
+    if torch.is_tensor(lr):
+        return _numpy(lr.expand(llm.trials), llm.o.dtype)
+    e = llm._cache.get("eta")
+    if e is None or e[0] != lr:
+        e = llm._cache["eta"] = (lr, np.full(llm.trials, lr, llm.o.detach().numpy().dtype))
+    return e[1]
+
+
+def touched(llm) -> None:
+    """After a kernel wrote the parameters around torch: bump the version counters, as in-place torch ops do, so
+    autograd refuses a graph built before the step and llm.py's derived caches see the new prototypes."""
+    c = llm._cache.get("fused")                      # the tensors the views were made of (no module lookups)
+    key = c[0] if c is not None else (llm.prototypes, llm.W, llm.o, llm.count, llm._buffers.get("resp"))
+    increment_version([t for t in key if t is not None])
+    llm._cache.pop("seen", None)
+
+
 def learn_step(llm, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
     """LocallyLinearMap.learn (grow, then the rule's update) in one kernel call. Capacity grows before the call
     when a trial has every slot in use (one sample earlier than eager, which changes nothing but the padding)."""
@@ -269,15 +288,5 @@ def learn_step(llm, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> No
         llm._grow_capacity(int(llm.count.max()) + 1)
     P, W, o, count, resp, cst = _views(llm)
     dt = llm.o.dtype
-    if torch.is_tensor(lr):
-        eta = _numpy(lr.expand(llm.trials), dt)
-    else:
-        e = llm._cache.get("eta")
-        if e is None or e[0] != lr:
-            e = llm._cache["eta"] = (lr, np.full(llm.trials, lr, W.dtype))
-        eta = e[1]
-    learn(_numpy(x, dt), _numpy(q, dt), _numpy(w, dt), eta, P, W, o, count, resp, RULES[llm.rule], cst)
-    # the writes went around torch: bump the version counters, as in-place torch ops do, so autograd refuses a
-    # graph built before this step and llm.py's derived caches see the new prototypes
-    increment_version([t for t in (llm.prototypes, llm.W, llm.o, llm.count, llm._buffers.get("resp")) if t is not None])
-    llm._cache.pop("seen", None)
+    learn(_numpy(x, dt), _numpy(q, dt), _numpy(w, dt), rates(llm, lr), P, W, o, count, resp, RULES[llm.rule], cst)
+    touched(llm)

@@ -76,18 +76,21 @@ def _given(sec: dict, *keys) -> dict:
 class LLM:
     """type = "llm" (the default): the locally linear map with prototype insertion (Sec. 6.2.3). Run default
     rule "blend" (issue 11; the constructor's default stays "local", so old checkpoints resume as they were).
-    kernel = "fused" (issue 28, llm_fused.py; eager without numba) is opt-in for now: as a run default it would
-    also change the 5fd1412 fixture runs of tests/test_compat.py (configs without a kernel key; float32 rounding
-    compounded by the loop, measured up to 1.3e-5 relative there)."""
+    Run default kernel "fused" (issue 28, llm_fused.py: the numba step; README "Speed") where numba is installed
+    (extra [fast]), else "eager" without a warning; both are the same formulas and agree to float
+    rounding (tests/test_reference.py, tests/test_llm_fused.py). The constructor's default stays "eager", so a
+    checkpoint recorded without the key resumes as it ran; the 5fd1412 fixture configs say kernel = "eager"."""
 
     keys: ClassVar[dict] = {"type": str, "radius": (int, float, str), "capacity": int, "max_units": int, "rule": str,
                             "kernel": str}
     DEFAULTS: ClassVar[dict] = {"rule": "blend"}
 
     def build(self, sec, task, dtype):
+        from ..learners import llm_fused
         from ..learners.llm import LocallyLinearMap
 
-        kw = {**self.DEFAULTS, **_given(sec, "capacity", "max_units", "rule", "kernel")}
+        kw = {**self.DEFAULTS, "kernel": "fused" if llm_fused.AVAILABLE else "eager",
+              **_given(sec, "capacity", "max_units", "rule", "kernel")}
         if "radius" in sec:
             kw["radius"] = _radius(sec["radius"], task.reach)
         return LocallyLinearMap(task.trials, task.in_dim, task.out_dim, task.home, task.x_home, dtype=dtype, **kw)
