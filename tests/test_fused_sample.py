@@ -5,6 +5,8 @@ homeward movements); tests/test_llm_fused.py holds B-independence and resume bit
 against the eager loop with re-exploration on, non-finite readings skipped as the eager loop skips them, a
 diverged learner stopped before the plant executes its command, and when the fused sample runs at all.
 """
+import copy
+
 import pytest
 import torch
 
@@ -99,3 +101,14 @@ def test_a_diverged_learner_is_stopped_before_the_plant_moves():
     with pytest.raises(LearnerDiverged, match=r"trial\(s\) \[2\]"):
         loop.run_samples(1)
     assert loop.plant.calls == 3 and loop.t == 3
+
+
+def test_a_deep_copy_mid_run_goes_on_alone_bit_for_bit():
+    """compile_loop and sweeps copy loops: the copy's kernels must write the copy's tensors, not the original's."""
+    a = _loop("fused")
+    a.run_samples(30)
+    b = copy.deepcopy(a)
+    a.run_samples(40)
+    b.run_samples(40)
+    assert torch.equal(a.x_prev, b.x_prev) and torch.equal(a.perturbation.ab, b.perturbation.ab)
+    assert torch.equal(a.learner.W, b.learner.W) and a.t == b.t == 70

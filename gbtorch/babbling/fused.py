@@ -13,6 +13,8 @@ sample by sample (tests/test_reference.py), float32 the eager loop to rounding (
 """
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 import torch
 from torch.autograd.graph import increment_version
@@ -117,6 +119,10 @@ def _units_bound(cache: dict, g) -> int:
     return int(g.count.max())
 
 
+_VIEWS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()    # loop -> its NumPy views, outside the loop's
+                                                                    # __dict__: a deep copy must not share them
+
+
 def _view(cache: dict, name: str, t: torch.Tensor) -> np.ndarray:
     """t as NumPy, kept in `cache` while `name` is the same tensor object (the loop rebinds its state, it never
     writes it in place): a view of a contiguous tensor, a fresh copy of any other."""
@@ -140,7 +146,9 @@ def sample(loop) -> None:
     """One sample of OnlineGoalBabbling (online.py's _sample and loop.py's _execute_and_learn) through the kernels.
     A non-finite command raises LearnerDiverged before the plant executes it."""
     g, pert, p = loop.learner, loop.perturbation, loop.params
-    c = loop.__dict__.setdefault("_fused_views", {})
+    c = _VIEWS.get(loop)
+    if c is None:
+        c = _VIEWS[loop] = {}
     L = p.L
     frac = (loop.t % L + 1) / L
     bound = _units_bound(c, g)
