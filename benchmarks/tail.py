@@ -2,13 +2,15 @@
 
     OMP_NUM_THREADS=1 python benchmarks/tail.py [--configs planar5 planar20] [--trials 100] [--movements 2000]
         [--seed 0] [--worst 10] [--plot tail.png] [--json FILE] [--set KEY=VALUE ...] [--stall-explore THR CAP]
+        [--kernel eager|fused]
 
 Each preset (robots/*.toml as shipped: LLM rule blend) runs B trials batched, seed 0. Every trial is evaluated
 on 400 held-out goals drawn uniformly in the goal box (the bounding box of the preset's goals, generator seed
 `--goal-seed`) at marks along the run, without perturbation (evaluate.measures). The benchmark only observes:
 it wraps the learner's `learn` (the sample's outcome x and weight w, as `_execute_and_learn` passes them) and
 the perturbation's call (the amplitude ||E_t(x*_t)|| along the path); no library code changes and nothing
-passes between trials.
+passes between trials. So the LLM runs its eager kernel here (the run default's fused sample makes neither
+call; same formulas); `--kernel fused` runs the run default and prints the held-out tables only.
 
 Tables, for the worst trials (highest held-out mean at the end) against typical ones (the trials ranked
 around the median, same count):
@@ -118,9 +120,10 @@ class Recorder:
 
 
 def run(name: str, trials: int, movements: int, seed: int, goal_seed: int, n_goals: int,
-        stall: tuple[float, float] | None = None, babbling: dict | None = None) -> dict:
+        stall: tuple[float, float] | None = None, babbling: dict | None = None, kernel: str = "eager") -> dict:
     cfg = C.load_preset(ROOT / "robots" / f"{name}.toml")
     cfg["babbling"] = {**cfg.get("babbling", {}), **(babbling or {})}
+    cfg["learner"] = {**cfg.get("learner", {}), "kernel": kernel}
     plant = C.build_plant(cfg["plant"], goals=cfg["goals"])
     goals = C.build_goals(cfg["goals"], plant.outcome_dim, C.coords_of(plant), plant=plant)
     learner = C.build_learner(cfg.get("learner", {}), trials, plant)
@@ -130,14 +133,14 @@ def run(name: str, trials: int, movements: int, seed: int, goal_seed: int, n_goa
     gen = torch.Generator().manual_seed(goal_seed)
     held = lo + (hi - lo) * torch.rand(n_goals, goals.shape[1], generator=gen, dtype=torch.float64).to(goals.dtype)
     R = len(RINGS) - 1
-    rec = Recorder(loop, R, stall)
+    rec = Recorder(loop, R, stall) if kernel == "eager" else None       # it observes learner.learn, the eager path
     train_ring = ring_of(goals)
     visits = torch.zeros(trials, R, dtype=torch.float64)
     orig_observe = loop.selector.observe
 
     def observe(ended, err):                               # a goal-directed movement ended: count its ring
         visits.add_(torch.nn.functional.one_hot(ring_of(loop.x_end), R).to(torch.float64) * ended[:, None])
-        if stall is not None:                              # per trial and goal: EMA of its own reaching error
+        if rec is not None and stall is not None:          # per trial and goal: EMA of its own reaching error
             k = (loop.x_end.unsqueeze(1) - goals).norm(dim=-1).argmin(-1)
             row = rec.reach[torch.arange(trials), k]
             new = torch.where(torch.isnan(row), err, 0.7 * row + 0.3 * err)
@@ -158,9 +161,11 @@ def run(name: str, trials: int, movements: int, seed: int, goal_seed: int, n_goa
         q_held = learner(held.expand(trials, *held.shape))             # (B, K, m) the commands at held-out goals
     P = learner.prototypes[..., :].clone()
     units = torch.stack([(ring_of(P[b, : int(learner.count[b])]).bincount(minlength=R)) for b in range(trials)])
-    near = rec.n[:, :2].sum(-1)
-    return {"samples_near": near / rec.n.sum(-1), "w_near": rec.wsum[:, :2].sum(-1) / near.clamp_min(1),
-            "name": name, "marks": marks, "errors": torch.stack(errs), "held": held, "q": q_held.double(),
+    out = {}
+    if rec is not None:
+        near = rec.n[:, :2].sum(-1)
+        out = {"samples_near": near / rec.n.sum(-1), "w_near": rec.wsum[:, :2].sum(-1) / near.clamp_min(1)}
+    return {**out, "name": name, "marks": marks, "errors": torch.stack(errs), "held": held, "q": q_held.double(),
             "home": plant.home.double(), "units": units, "rec": rec, "visits": visits, "seconds": time.time() - t0,
             "count": learner.count.clone()}
 
@@ -356,6 +361,9 @@ def main(argv=None) -> int:
     ap.add_argument("--set", nargs="+", metavar="KEY=VALUE", default=[],
                     help="also run each preset with these [babbling] values (e.g. explore_gain=1: the loop without "
                          "re-exploration, as before issue 24); as shipped and set on the same trials in this run")
+    ap.add_argument("--kernel", default="eager", choices=["eager", "fused"],
+                    help="the LLM kernel (default eager: the diagnosis tables observe learner.learn and the "
+                         "perturbation's call, which the fused sample does not make; fused: the held-out tables only)")
     ap.add_argument("--stall-explore", nargs=2, type=float, metavar=("THR", "CAP"),
                     help="candidate fix, off by default: also run each preset with the perturbation of a movement "
                          "scaled by clamp(e_k / THR, 1, CAP), e_k the trial's own reaching-error EMA (0.7/0.3) at "
@@ -368,12 +376,13 @@ def main(argv=None) -> int:
         ([(tuple(a.stall_explore), None)] if a.stall_explore else [])
     for name in a.configs:
         for st, over in variants:
-            res = run(name, a.trials, a.movements, a.seed, a.goal_seed, a.goals, st, over)
+            res = run(name, a.trials, a.movements, a.seed, a.goal_seed, a.goals, st, over, a.kernel)
             if st is not None:
                 res["name"] = f"{name} stall-explore {st[0]:g} {st[1]:g}"
             if over:
                 res["name"] = f"{name} " + " ".join(f"{k}={v}" for k, v in over.items())
-            summary[res["name"]] = {"histogram": histogram(res), **diagnose(res, a.worst)}
+            summary[res["name"]] = {"histogram": histogram(res),
+                                    **(diagnose(res, a.worst) if res["rec"] is not None else {})}
             results.append(res)
             del res["rec"]                                 # the per-sample records: not kept past the tables
     if len(variants) > 1:
