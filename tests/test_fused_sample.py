@@ -63,6 +63,14 @@ def test_the_eager_kernel_and_autograd_do_not_take_the_fused_sample(monkeypatch)
     with torch.no_grad():
         assert fused.usable(_loop("fused")) and not fused.usable(_loop("fused", dtype=torch.float64, plant=PlanarArm(5)))
 
+    class Mine(OnlineGoalBabbling):                       # a subclass may override any step: it runs its own
+        pass
+
+    plant = PlanarArm(5)
+    llm = LocallyLinearMap(1, 2, 5, plant.home, plant.home_outcome(), kernel="fused")
+    Mine(plant, llm, planar_grid_goals(), OnlineParams(sigma=0.05, sigma_delta=0.005)).run_samples(3)
+    assert calls == []
+
 
 class Flaky(PlanarArm):
     """Reads NaN for trial 1 at samples 7-9 and +inf in q for trial 2 at sample 8."""

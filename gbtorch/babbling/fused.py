@@ -23,6 +23,7 @@ from ..learners import llm_fused
 from ..learners.llm import LocallyLinearMap
 from ..learners.llm_fused import _activations, _outputs, _softmax, njit
 from .loop import LearnerDiverged
+from .perturbation import LinearPerturbation
 
 
 @njit(cache=True, inline="always")
@@ -104,10 +105,11 @@ def learn(q_in, x_in, xs, gd, x_prev, q_prev, xs_prev, eta, P, W, o, count, resp
 
 def usable(loop) -> bool:
     """Whether this loop's sample can run fused: a LocallyLinearMap with kernel "fused" that the kernel takes
-    (CPU, float32/64, numba, no autograd), acting through itself (the loop's learner, not a wrapper)."""
+    (CPU, float32/64, numba, no autograd), acting through itself (the loop's learner, not a wrapper), in the
+    loop's dtype, and the loop's own LinearPerturbation (not a subclass with a call of its own)."""
     g = loop.learner
-    return (type(g) is LocallyLinearMap and g.kernel == "fused" and llm_fused.usable(g, loop.x_prev)
-            and loop.x_prev.dtype == g.o.dtype)
+    return (type(g) is LocallyLinearMap and g.kernel == "fused" and type(loop.perturbation) is LinearPerturbation
+            and llm_fused.usable(g, loop.x_prev) and loop.x_prev.dtype == g.o.dtype)
 
 
 def _units_bound(cache: dict, g) -> int:

@@ -48,8 +48,8 @@ class OnlineGoalBabbling(GoalBabblingLoop):
         self.x_end = self._draw_goals(self.goal_directed, self.x_start)
 
     def _sample(self) -> None:
-        if fused.usable(self):                           # the LLM's fused kernel: the same sample in two numba passes
-            return fused.sample(self)
+        if type(self) is OnlineGoalBabbling and fused.usable(self):    # the LLM's fused kernel: the same sample in
+            return fused.sample(self)                                  # two numba passes (a subclass runs its own)
         L = self.params.L
         frac = (self.t % L + 1) / L                       # lock-step: l / L is the same for every trial
         # (6.3) as torch.lerp, exact at both ends: a goal drawn twice gives a zero intended step (w_dir = 1),
