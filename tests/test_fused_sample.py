@@ -6,6 +6,8 @@ against the eager loop with re-exploration on, non-finite readings skipped as th
 diverged learner stopped before the plant executes its command, and when the fused sample runs at all.
 """
 import copy
+import gc
+import weakref
 
 import pytest
 import torch
@@ -120,3 +122,22 @@ def test_a_deep_copy_mid_run_goes_on_alone_bit_for_bit():
     b.run_samples(40)
     assert torch.equal(a.x_prev, b.x_prev) and torch.equal(a.perturbation.ab, b.perturbation.ab)
     assert torch.equal(a.learner.W, b.learner.W) and a.t == b.t == 70
+
+
+@pytest.mark.parametrize("kernel", ["fused", "eager"])
+def test_a_chunk_of_the_walk_is_freed_before_the_next_is_drawn(kernel):
+    """At B = 1000, m = 50 a chunk of the walk's normals is 74 MiB: two alive at once were the run's peak."""
+    loop = _loop(kernel)
+    loop.run_samples(127)
+    old = weakref.ref(loop.rng.chunk("perturbation/walk", "normal", 0, (5, 3))[0])
+    draw, alive = loop.rng._block, []
+
+    def block(stream, kind, chunk, shape, length):
+        if stream == "perturbation/walk":
+            gc.collect()
+            alive.append(old() is not None)
+        return draw(stream, kind, chunk, shape, length)
+
+    loop.rng._block = block
+    loop.run_samples(2)                                   # sample 128 draws the next chunk
+    assert alive == [False]

@@ -173,12 +173,12 @@ def sample(loop) -> None:
         raise LearnerDiverged(f"the learner produced non-finite actions for trial(s) {trials[:10]} at sample "
                               f"{loop.t}: it diverged; lower the learning rate (now {p.lr})")
     q_in, x_in = loop.plant.step(q_cmd)
-    block, off = loop.rng.chunk("perturbation/walk", "normal", loop.t, (pert.m, pert.n + 1))
+    block, off = loop.rng.chunk("perturbation/walk", "normal", loop.t, (pert.m, pert.n + 1))   # not kept: a kept
     x, q, xs_eff, w = np.empty((B, n), dt), np.empty((B, m), dt), np.empty((B, n), dt), np.empty(B, dt)
     skipped, inserted = learn(_view(c, "q_in", q_in.to(q_cmd.dtype)), _view(c, "x_in", x_in.to(q_cmd.dtype)), xs, gd,
                               _view(c, "x_prev", loop.x_prev), _view(c, "q_prev", loop.q_prev),
                               _view(c, "xs_prev", loop.xs_prev), llm_fused.rates(g, p.lr), P, W, o, count, resp,
-                              llm_fused.RULES[g.rule], cst, ab, _view(c, "walk", block)[:, off],
+                              llm_fused.RULES[g.rule], cst, ab, block.numpy()[:, off],     # chunk would live on
                               _view(c, "sigma_delta", pert.sigma_delta), _view(c, "norm", pert.norm), x, q, xs_eff, w)
     llm_fused.touched(g)
     increment_version(pert.ab)
