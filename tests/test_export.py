@@ -7,6 +7,7 @@ own learner (restore(...).learner, B trials at once), which is independent of th
 for llm, poly, mlp, the README's mynet (Ensemble), a user Learner subclass and the BHA preset (Algorithm 3, psi).
 Relative error is max |a - b| / max |b| over all goals and actions."""
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -152,8 +153,10 @@ def exported(work):
 
 
 def _run(code: str, cwd: Path, timeout: int = 120) -> subprocess.CompletedProcess:
+    kernels = {k: os.environ[k] for k in ("ATEN_CPU_CAPABILITY", "MKL_CBWR", "OMP_NUM_THREADS") if k in os.environ}
     p = subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True, timeout=timeout,
-                       env={"PATH": "/usr/bin:/bin", "HOME": str(cwd)})
+                       env={"PATH": "/usr/bin:/bin", "HOME": str(cwd), **kernels})   # the parent's CPU kernels: the
+    # comparison is the same arithmetic without gbtorch, not AVX-512 against scalar rounding
     assert p.returncode == 0, p.stderr[-3000:]
     return p
 
