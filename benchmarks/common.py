@@ -69,7 +69,7 @@ def planar_loop(m: int, trials: int, lr: float = 0.1, seed: int = 0, kind: str =
     explore_gain None: the run default's re-exploration (1: the thesis's loop)."""
     plant = planar_plant(m, kind, dtype)
     s = planar_sigma(m)
-    kernel = kernel or ("fused" if llm_fused.AVAILABLE else "eager")
+    kernel = kernel or llm_fused.run_default()
     llm = LocallyLinearMap(trials, 2, m, plant.home, plant.home_outcome(), radius=0.1, rule=rule, kernel=kernel,
                            dtype=dtype)
     extra = {} if explore_gain is None else {"explore_gain": explore_gain}

@@ -68,8 +68,7 @@ class TrialRNG:
         hit = self._cache.get(key)
         if hit is None or hit[0] != c:
             hit = self._cache[key] = None        # the old block goes first: two at once would double the peak memory
-            hit = (c, self._block(stream, kind, c, shape, CHUNK))
-            self._cache[key] = hit
+            hit = self._cache[key] = (c, self._block(stream, kind, c, shape, CHUNK))
         return hit[1], off
 
     def normal(self, stream: str, t: int, shape=()) -> torch.Tensor:

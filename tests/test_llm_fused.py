@@ -4,7 +4,8 @@ tests/test_reference.py holds both kernels to the NumPy reference sample by samp
 agrees with the eager path to a measured tolerance (open loop, the same samples fed to both; after 1000 samples
 the largest relative difference measured 3.6e-6 over the rules and rates below, so 1e-5 is the bound); the
 N-point forward; B-independence and resume bit for bit; the fallback without numba; `[learner] kernel`, with
-"eager" the default (old checkpoints and configs); and the eager forward's chunking.
+"fused" the run default where numba is installed and "eager" the constructor's (old checkpoints); and the
+eager forward's chunking.
 """
 import warnings
 

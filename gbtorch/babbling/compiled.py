@@ -25,7 +25,6 @@ from ..learners.llm import LocallyLinearMap
 from ..plants.planar import PlanarArm
 from ..plants.urdf import UrdfPlant
 from ..rng import CHUNK
-from .loop import LearnerDiverged
 from .online import OnlineGoalBabbling
 from .weights import goal_babbling_weight
 
@@ -154,10 +153,9 @@ class CompiledSteps:
         lp.skipped += int(self._skipped)
         self._skipped.zero_()
         if bool(self._diverged.any()):
-            trials = [lp.rng.trial_ids[i] for i in self._diverged.nonzero().squeeze(1).tolist()]
+            err = lp.diverged(self._diverged, "before")
             self._diverged.zero_()
-            raise LearnerDiverged(f"the learner produced non-finite actions for trial(s) {trials[:10]} before sample "
-                                  f"{lp.t}: it diverged; lower the learning rate (now {lp.params.lr})")
+            raise err
 
     def _step(self) -> None:
         """self.block samples (one compiled call, or the two graphs around an eager plant when block is 1)."""

@@ -22,7 +22,6 @@ from torch.autograd.graph import increment_version
 from ..learners import llm_fused
 from ..learners.llm import LocallyLinearMap
 from ..learners.llm_fused import _activations, _outputs, _softmax, njit
-from .loop import LearnerDiverged
 from .perturbation import LinearPerturbation
 
 
@@ -112,13 +111,11 @@ def usable(loop) -> bool:
             and llm_fused.usable(g, loop.x_prev) and loop.x_prev.dtype == g.o.dtype)
 
 
-def _units_bound(cache: dict, g) -> int:
-    """An upper bound of g.count.max(): kept across samples while only the kernel changed the counts (their
-    version is the one it left), else read again."""
+def _units_bound(cache: dict, g) -> int | None:
+    """The upper bound of g.count.max() the last sample left, while only the kernel changed the counts (their
+    version is the one it left); None else."""
     hit = cache.get("bound")
-    if hit is not None and hit[0] is g.count and hit[1] == hit[0]._version:
-        return hit[2]
-    return int(g.count.max())
+    return hit[2] if hit is not None and hit[0] is g.count and hit[1] == hit[0]._version else None
 
 
 _VIEWS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()    # loop -> its NumPy views, outside the loop's
@@ -148,16 +145,10 @@ def sample(loop) -> None:
     """One sample of OnlineGoalBabbling (online.py's _sample and loop.py's _execute_and_learn) through the kernels.
     A non-finite command raises LearnerDiverged before the plant executes it."""
     g, pert, p = loop.learner, loop.perturbation, loop.params
-    c = _VIEWS.get(loop)
-    if c is None:
-        c = _VIEWS[loop] = {}
+    c = _VIEWS.setdefault(loop, {})
     L = p.L
     frac = (loop.t % L + 1) / L
-    bound = _units_bound(c, g)
-    if bound >= g.capacity:
-        bound = int(g.count.max())
-        if bound >= g.capacity:
-            g._grow_capacity(bound + 1)
+    bound = llm_fused.free_slot(g, _units_bound(c, g))
     P, W, o, count, resp, cst = llm_fused._views(g)
     B, m, n = W.shape[0], W.shape[1], W.shape[2]
     dt, home = W.dtype, loop.plant.home
@@ -169,9 +160,7 @@ def sample(loop) -> None:
                   _view(c, "home", home), frac, gd, p.exploration_at(loop.movements), ab, P, W, o, count, cst, xs, q_cmd)
     q_cmd = torch.from_numpy(q_cmd)
     if bad:
-        trials = [loop.rng.trial_ids[i] for i in (~torch.isfinite(q_cmd).all(-1)).nonzero().squeeze(1).tolist()]
-        raise LearnerDiverged(f"the learner produced non-finite actions for trial(s) {trials[:10]} at sample "
-                              f"{loop.t}: it diverged; lower the learning rate (now {p.lr})")
+        raise loop.diverged(~torch.isfinite(q_cmd).all(-1))
     q_in, x_in = loop.plant.step(q_cmd)
     block, off = loop.rng.chunk("perturbation/walk", "normal", loop.t, (pert.m, pert.n + 1))   # not kept: a kept
     x, q, xs_eff, w = np.empty((B, n), dt), np.empty((B, m), dt), np.empty((B, n), dt), np.empty(B, dt)

@@ -97,6 +97,13 @@ class GoalBabblingLoop:
         s = self.params.exploration_at(self.movements)
         return e if s == 1.0 else e.mul_(s)
 
+    def diverged(self, bad: torch.Tensor, when: str = "at") -> LearnerDiverged:
+        """The error for the trials where `bad` (B,) is True: their commands were not finite `when` ("at",
+        "before") sample t."""
+        trials = [self.rng.trial_ids[i] for i in bad.nonzero().squeeze(1).tolist()]
+        return LearnerDiverged(f"the learner produced non-finite actions for trial(s) {trials[:10]} {when} sample "
+                               f"{self.t}: it diverged; lower the learning rate (now {self.params.lr})")
+
     def _observe_reach(self, ended: torch.Tensor) -> None:
         """Tell the selector the reaching error ||x - x*|| of the goal-directed movements that ended where `ended`:
         the last sample's outcome against the end-point, as the loop observed them."""
@@ -132,9 +139,7 @@ class GoalBabblingLoop:
         if not math.isfinite((x.sum() + q.sum()).item()):       # rare: find and skip the bad trials
             bad_cmd = ~torch.isfinite(q_cmd).all(-1)
             if bool(bad_cmd.any()):
-                trials = [self.rng.trial_ids[i] for i in bad_cmd.nonzero().squeeze(1).tolist()]
-                raise LearnerDiverged(f"the learner produced non-finite actions for trial(s) {trials[:10]} at sample "
-                                      f"{self.t}: it diverged; lower the learning rate (now {self.params.lr})")
+                raise self.diverged(bad_cmd)
             ok = torch.isfinite(x).all(-1) & torch.isfinite(q).all(-1)
             self.skipped += int((~ok).sum())
             x = torch.where(ok.unsqueeze(-1), x, self.x_prev)

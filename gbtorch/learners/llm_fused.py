@@ -39,6 +39,11 @@ except ImportError:                                    # pragma: no cover - the 
 RULES = {"local": 0, "gradient": 1, "annealed": 2, "blend": 3}
 
 
+def run_default() -> str:
+    """The run defaults' LLM kernel: "fused" where numba is installed, else "eager"."""
+    return "fused" if AVAILABLE else "eager"
+
+
 def constants(d: float, dtype) -> np.ndarray:
     """[d, 0, 1, 2, ANNEAL, FADE, FAST, LATE, DECAY] in `dtype`, so no float64 literal widens float32 math."""
     return np.array([d, 0.0, 1.0, 2.0, ANNEAL, FADE, FAST, LATE, DECAY], dtype=dtype)
@@ -275,17 +280,24 @@ def rates(llm, lr) -> np.ndarray:
 def touched(llm) -> None:
     """After a kernel wrote the parameters around torch: bump the version counters, as in-place torch ops do, so
     autograd refuses a graph built before the step and llm.py's derived caches see the new prototypes."""
-    c = llm._cache.get("fused")                      # the tensors the views were made of (no module lookups)
-    key = c[0] if c is not None else (llm.prototypes, llm.W, llm.o, llm.count, llm._buffers.get("resp"))
-    increment_version([t for t in key if t is not None])
+    increment_version([t for t in llm._cache["fused"][0] if t is not None])     # the tensors _views was made of
     llm._cache.pop("seen", None)
 
 
+def free_slot(llm, bound: int | None = None) -> int:
+    """Grow the capacity where a trial has every slot in use, so the kernel can insert (one sample earlier than
+    eager, which changes nothing but the padding); `bound` an upper bound of count.max() the caller kept (None:
+    read it). Returns an upper bound of count.max()."""
+    if bound is None or bound >= llm.capacity:
+        bound = int(llm.count.max())
+        if bound >= llm.capacity:
+            llm._grow_capacity(bound + 1)
+    return bound
+
+
 def learn_step(llm, x: torch.Tensor, q: torch.Tensor, w: torch.Tensor, lr) -> None:
-    """LocallyLinearMap.learn (grow, then the rule's update) in one kernel call. Capacity grows before the call
-    when a trial has every slot in use (one sample earlier than eager, which changes nothing but the padding)."""
-    if int(llm.count.max()) >= llm.capacity:
-        llm._grow_capacity(int(llm.count.max()) + 1)
+    """LocallyLinearMap.learn (grow, then the rule's update) in one kernel call."""
+    free_slot(llm)
     P, W, o, count, resp, cst = _views(llm)
     dt = llm.o.dtype
     learn(_numpy(x, dt), _numpy(q, dt), _numpy(w, dt), rates(llm, lr), P, W, o, count, resp, RULES[llm.rule], cst)

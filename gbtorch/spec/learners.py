@@ -89,7 +89,7 @@ class LLM:
         from ..learners import llm_fused
         from ..learners.llm import LocallyLinearMap
 
-        kw = {**self.DEFAULTS, "kernel": "fused" if llm_fused.AVAILABLE else "eager",
+        kw = {**self.DEFAULTS, "kernel": llm_fused.run_default(),
               **_given(sec, "capacity", "max_units", "rule", "kernel")}
         if "radius" in sec:
             kw["radius"] = _radius(sec["radius"], task.reach)
